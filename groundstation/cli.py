@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("evaluate", "fly a mission in fast time and report tracking metrics"),
@@ -25,7 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundstation",
-        description="Ground station for a team of quadcopters carrying one cable-suspended payload.",
+        description="Ground station for quadcopters carrying one cable-suspended payload.",
     )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -41,7 +42,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def _load(module: str):  # noqa: ANN202 - returns a module
+def _load(module: str) -> ModuleType:
     return importlib.import_module(f"groundstation.commands.{module}")
 
 
