@@ -70,4 +70,5 @@ class LogRecorder:
 
     def finish(self) -> FlightLog:
         k = self._k
-        return FlightLog(**{name: a[:k] for name, a in self._data.items()}, drone_ids=self.drone_ids)
+        trimmed = {name: a[:k] for name, a in self._data.items()}
+        return FlightLog(**trimmed, drone_ids=self.drone_ids)

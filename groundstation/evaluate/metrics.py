@@ -116,7 +116,8 @@ def compute_metrics(
 ) -> FlightMetrics:
     m = flight_mask(log.t, window)
     if not np.any(m):
-        raise ValueError(f"flight window {window} holds no samples (log covers 0..{log.t[-1]:.1f} s)")
+        end = float(log.t[-1]) if len(log.t) else 0.0
+        raise ValueError(f"flight window {window} holds no samples (log covers 0..{end:.1f} s)")
     err = log.pos[m] - log.ref_pos[m]  # (T, n, 3)
     norm = np.linalg.norm(err, axis=-1)
     tm = log.t[m]

@@ -1,6 +1,6 @@
 """PNG plots of an evaluated flight, of the kinds in the paper's figures 9, 11, 12 and 13.
 
-- ``tracking.png`` (figs. 9, 11, 13): target (blue) against actual (red) position per axis and drone;
+- ``tracking.png`` (figs. 9, 11, 13): target (blue) and actual (red) position per axis and drone;
 - ``errors.png``: 3D tracking error per drone, with the flight window shaded;
 - ``disturbances.png`` (fig. 12): estimated torque disturbance (roll, pitch, yaw) and estimated
   force disturbance (e1, e2, e3) per drone, with the world's true force disturbance dashed;
@@ -14,10 +14,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from groundstation.evaluate.log import FlightLog  # noqa: E402
+from groundstation.evaluate.log import FlightLog
 
 AXIS_NAMES = ("e1 (x)", "e2 (y)", "e3 (z)")
 
