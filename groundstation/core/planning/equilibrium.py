@@ -1,0 +1,251 @@
+"""Where a cable-suspended payload hangs: the static equilibrium of n inextensible cables.
+
+With inextensible, tension-only cables of lengths l_i from drones at x_i, the payload can be
+anywhere in the intersection of the balls ‖p − x_i‖ ≤ l_i. Under a net static force F (gravity
+−m0 g e3 plus any steady extra force, e.g. wind drag or the d'Alembert force −m0 a of an
+accelerating formation) it settles where the potential −F·p is least, i.e. it maximises d·p,
+d = F/‖F‖ (the lowest point when F is gravity alone). That is a small convex problem; slack cables
+are its inactive constraints, and its multipliers are the tensions.
+
+The optimum has at most three active constraints (in 3-D), so it is found exactly by enumerating
+active sets of size 1 (the point l_i along d from one drone), 2 (the extreme point along d of a
+two-sphere intersection circle) and 3 (the two intersection points of three spheres), keeping the
+candidates that lie inside every ball, and taking the best. Tensions then follow from the force
+balance on the payload on the active cables, Σ T_i q_i = F with q_i the unit vector from drone i to
+the payload (eq. 4 at rest), T_i ≥ 0.
+
+Everything is vectorised over a leading batch axis (:func:`hanging_equilibrium_many`);
+:func:`hanging_equilibrium` is the single-configuration convenience wrapper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from groundstation.core.frames import GRAVITY
+
+Array = NDArray[np.float64]
+
+_FEAS_TOL = 1e-7
+"""m: a candidate may lie this far outside a ball and still count as inside it (round-off)."""
+_DEGEN = 1e-9
+"""m: centre distances below this make a pair/triple degenerate (its candidate is skipped)."""
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """Static payload equilibrium for one configuration of drones."""
+
+    ok: bool
+    """False when no point is within reach of every cable (``reason`` says why)."""
+    pos: Array
+    """(3,) payload position, m (NaN when not ok)."""
+    tensions: Array
+    """(n,) cable tensions, N (0 for slack cables; NaN when not ok)."""
+    taut: NDArray[np.bool_]
+    """(n,) True for cables that carry tension."""
+    slack: Array
+    """(n,) l_i − ‖p − x_i‖ ≥ 0, m: how far each cable is from taut (0 when taut)."""
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class EquilibriumBatch:
+    """Static payload equilibria for a batch of B configurations (arrays with leading axis B)."""
+
+    ok: NDArray[np.bool_]
+    """(B,)"""
+    pos: Array
+    """(B, 3) payload positions (NaN where not ok)."""
+    tensions: Array
+    """(B, n) cable tensions, N (NaN where not ok)."""
+    taut: NDArray[np.bool_]
+    """(B, n)"""
+    slack: Array
+    """(B, n) l_i − ‖p − x_i‖, m."""
+    cause: NDArray[np.int64]
+    """(B, 2) where not ok: a pair (i, j) of drones whose balls do not meet, or (−1, −1) when every
+    pair meets but all balls have no common point; (−1, −1) where ok."""
+
+    def __len__(self) -> int:
+        return int(self.ok.shape[0])
+
+    def reason(self, b: int) -> str | None:
+        """Human-readable cause of failure of configuration b (drones numbered from 1)."""
+        if self.ok[b]:
+            return None
+        i, j = (int(v) for v in self.cause[b])
+        if i >= 0:
+            return f"cables of drones {i + 1} and {j + 1} cannot reach a common point"
+        return "the cables' reach spheres have no common point"
+
+    def item(self, b: int) -> Equilibrium:
+        return Equilibrium(
+            ok=bool(self.ok[b]),
+            pos=self.pos[b].copy(),
+            tensions=self.tensions[b].copy(),
+            taut=self.taut[b].copy(),
+            slack=self.slack[b].copy(),
+            reason=self.reason(b),
+        )
+
+
+@lru_cache(maxsize=16)
+def _combos(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Index arrays of all pairs (P, 2) and triples (Q, 3) of n drones, and member masks (C, n).
+
+    Candidate order: n singles, P pairs, Q triples (upper point), Q triples (lower point).
+    """
+    pairs = np.array(list(combinations(range(n), 2)), dtype=np.int64).reshape(-1, 2)
+    triples = np.array(list(combinations(range(n), 3)), dtype=np.int64).reshape(-1, 3)
+    members = [np.eye(n, dtype=bool)]
+    m2 = np.zeros((len(pairs), n), dtype=bool)
+    m2[np.arange(len(pairs))[:, None], pairs] = True
+    m3 = np.zeros((len(triples), n), dtype=bool)
+    m3[np.arange(len(triples))[:, None], triples] = True
+    members += [m2, m3, m3]
+    return pairs, triples, np.concatenate(members, axis=0)
+
+
+def _unit(v: Array) -> tuple[Array, Array]:
+    nrm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(nrm > 0, nrm, 1.0), nrm[..., 0]
+
+
+def _any_perpendicular(u: Array) -> Array:
+    """A unit vector perpendicular to each unit vector u (..., 3)."""
+    a = np.where(np.abs(u[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    w = np.cross(u, a)
+    return _unit(w)[0]
+
+
+def hanging_equilibrium_many(
+    drones: ArrayLike,
+    cable_lengths: ArrayLike,
+    payload_mass: float,
+    extra_force: ArrayLike | None = None,
+    gravity: float = GRAVITY,
+) -> EquilibriumBatch:
+    """Static payload equilibria of B configurations.
+
+    drones: (B, n, 3) positions, m. cable_lengths: (n,) or (B, n), m. payload_mass: kg.
+    extra_force: steady force on the payload besides gravity and the cables, (3,) or (B, 3), N
+    (wind drag; −m0 a for a quasi-static formation accelerating at a).
+    """
+    X = np.asarray(drones, dtype=float)
+    if X.ndim != 3 or X.shape[-1] != 3:
+        raise ValueError(f"drones must be (B, n, 3), got {X.shape}")
+    B, n, _ = X.shape
+    L = np.broadcast_to(np.asarray(cable_lengths, dtype=float), (B, n))
+    F = np.zeros((B, 3))
+    F[:, 2] = -payload_mass * gravity
+    if extra_force is not None:
+        F = F + np.broadcast_to(np.asarray(extra_force, dtype=float), (B, 3))
+    d, fnorm = _unit(F)
+    no_force = fnorm <= 1e-12
+    d[no_force] = (0.0, 0.0, -1.0)
+
+    pairs, triples, members = _combos(n)
+    cands = [X + L[..., None] * d[:, None, :]]  # singles (B, n, 3)
+
+    if len(pairs):
+        xi, xj = X[:, pairs[:, 0]], X[:, pairs[:, 1]]  # (B, P, 3)
+        li, lj = L[:, pairs[:, 0]], L[:, pairs[:, 1]]
+        u, D = _unit(xj - xi)
+        Ds = np.where(D > _DEGEN, D, 1.0)
+        a = (D * D + li * li - lj * lj) / (2 * Ds)
+        r2 = li * li - a * a
+        c = xi + a[..., None] * u
+        dd = d[:, None, :]
+        w = dd - np.sum(dd * u, axis=-1, keepdims=True) * u
+        w, wn = _unit(w)
+        w = np.where((wn > 1e-12)[..., None], w, _any_perpendicular(u))
+        p2 = c + np.sqrt(np.maximum(r2, 0.0))[..., None] * w
+        p2[(D <= _DEGEN) | (r2 < -_FEAS_TOL)] = np.nan
+        cands.append(p2)
+
+    if len(triples):
+        p1, pb, pc = (X[:, triples[:, k]] for k in range(3))  # (B, Q, 3)
+        r1, rb, rc = (L[:, triples[:, k]] for k in range(3))
+        ex, dab = _unit(pb - p1)
+        v13 = pc - p1
+        i = np.sum(ex * v13, axis=-1)
+        ey, jn = _unit(v13 - i[..., None] * ex)
+        j = np.sum(ey * v13, axis=-1)
+        ez = np.cross(ex, ey)
+        bad = (dab <= _DEGEN) | (jn <= _DEGEN)
+        dabs = np.where(bad, 1.0, dab)
+        js = np.where(bad, 1.0, j)
+        x = (r1 * r1 - rb * rb + dabs * dabs) / (2 * dabs)
+        y = (r1 * r1 - rc * rc + i * i + j * j) / (2 * js) - (i / js) * x
+        z2 = r1 * r1 - x * x - y * y
+        bad |= z2 < -_FEAS_TOL * (1.0 + r1)
+        z = np.sqrt(np.maximum(z2, 0.0))
+        base = p1 + x[..., None] * ex + y[..., None] * ey
+        up = base + z[..., None] * ez
+        dn = base - z[..., None] * ez
+        up[bad] = np.nan
+        dn[bad] = np.nan
+        cands += [up, dn]
+
+    P = np.concatenate(cands, axis=1)  # (B, C, 3)
+    dist = np.linalg.norm(P[:, :, None, :] - X[:, None, :, :], axis=-1)  # (B, C, n)
+    with np.errstate(invalid="ignore"):
+        feasible = np.all(dist <= L[:, None, :] + _FEAS_TOL, axis=-1)
+        score = np.where(feasible, np.einsum("bck,bk->bc", P, d), -np.inf)
+    best = np.argmax(score, axis=1)
+    ok = np.isfinite(score[np.arange(B), best])
+
+    pos = P[np.arange(B), best]
+    active = members[best]  # (B, n)
+    diff = pos[:, None, :] - X  # (B, n, 3)
+    q, dn_ = _unit(diff)
+    A = np.where(active[:, None, :], np.swapaxes(q, 1, 2), 0.0)  # (B, 3, n)
+    T = np.einsum("bnk,bk->bn", np.linalg.pinv(A), F)
+    T = np.where(active, np.maximum(T, 0.0), 0.0)
+    T[no_force] = 0.0
+    slack = np.maximum(L - dn_, 0.0)
+    taut = np.greater(T, 1e-9 * np.maximum(fnorm, 1e-12)[:, None])
+
+    cause = np.full((B, 2), -1, dtype=np.int64)
+    if not np.all(ok):
+        bad_b = np.flatnonzero(~ok)
+        pos[bad_b] = np.nan
+        T[bad_b] = np.nan
+        slack[bad_b] = np.nan
+        taut[bad_b] = False
+        if len(pairs):
+            Dp = np.linalg.norm(X[bad_b][:, pairs[:, 1]] - X[bad_b][:, pairs[:, 0]], axis=-1)
+            gap = Dp - (L[bad_b][:, pairs[:, 0]] + L[bad_b][:, pairs[:, 1]])
+            k = np.argmax(gap, axis=1)
+            apart = gap[np.arange(len(bad_b)), k] > 0
+            cause[bad_b[apart]] = pairs[k[apart]]
+    return EquilibriumBatch(ok=ok, pos=pos, tensions=T, taut=taut, slack=slack, cause=cause)
+
+
+def hanging_equilibrium(
+    drones: ArrayLike,
+    cable_lengths: ArrayLike,
+    payload_mass: float,
+    extra_force: ArrayLike | None = None,
+    gravity: float = GRAVITY,
+) -> Equilibrium:
+    """Static payload equilibrium for drones (n, 3) on cables (n,) holding payload_mass kg.
+
+    extra_force (3,), N: a steady force on the payload besides gravity (e.g. wind drag).
+    """
+    X = np.asarray(drones, dtype=float)
+    ef = None if extra_force is None else np.asarray(extra_force, dtype=float)[None]
+    return hanging_equilibrium_many(X[None], cable_lengths, payload_mass, ef, gravity).item(0)
+
+
+def cable_directions(drones: ArrayLike, payload_pos: ArrayLike) -> Array:
+    """q_i, unit vectors from each drone to the payload; (..., n, 3) and (..., 3) → (..., n, 3)."""
+    X = np.asarray(drones, dtype=float)
+    p = np.asarray(payload_pos, dtype=float)
+    return _unit(p[..., None, :] - X)[0]
