@@ -1,0 +1,128 @@
+"""Zenoh configuration and a thin asyncio adapter.
+
+Every config built here is peer mode (unless a file says otherwise), has multicast scouting **off**
+and uses explicit endpoints, by default on loopback, so no traffic leaves the machine. A Zenoh JSON5
+config file (router client, TLS, ...) can be passed instead; multicast scouting is still forced
+off, and endpoints given explicitly override the file's.
+
+zenoh-python runs subscriber callbacks on its own threads; :class:`AsyncBus` hands each sample to
+the asyncio loop with ``loop.call_soon_threadsafe`` into a bounded queue (oldest dropped,
+counted).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+
+
+def loopback(port: int) -> str:
+    """``tcp/127.0.0.1:PORT``."""
+    return f"tcp/127.0.0.1:{int(port)}"
+
+
+@dataclass
+class BusConfig:
+    """What a process needs to join the bus."""
+
+    listen: Sequence[str] = ()
+    connect: Sequence[str] = ()
+    mode: str = "peer"
+    config_file: str | Path | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    """More ``insert_json5`` settings, path → JSON-able value."""
+
+    def to_zenoh(self) -> zenoh.Config:
+        """Build the zenoh.Config (multicast scouting always off)."""
+        if self.config_file is not None:
+            cfg = zenoh.Config.from_file(str(self.config_file))
+        else:
+            cfg = zenoh.Config()
+            cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        if self.listen or self.config_file is None:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect or self.config_file is None:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        for path, value in self.extra.items():
+            cfg.insert_json5(path, json.dumps(value))
+        return cfg
+
+
+def hub_config(port: int = DEFAULT_PORT) -> BusConfig:
+    """The process the others connect to (station, harness): listens on loopback ``port``."""
+    return BusConfig(listen=[loopback(port)])
+
+
+def member_config(port: int = DEFAULT_PORT) -> BusConfig:
+    """A process that connects to the hub on loopback ``port``; Zenoh retries until it is up."""
+    return BusConfig(connect=[loopback(port)])
+
+
+def open_session(cfg: BusConfig) -> zenoh.Session:
+    return zenoh.open(cfg.to_zenoh())
+
+
+class AsyncBus:
+    """Publish bytes and receive samples in asyncio. Use inside a running loop."""
+
+    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop | None = None):
+        self.session = session
+        self.loop = loop or asyncio.get_running_loop()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._subscribers: list[zenoh.Subscriber] = []
+        self.queue_overflows = 0
+
+    @classmethod
+    def open(cls, cfg: BusConfig) -> AsyncBus:
+        return cls(open_session(cfg))
+
+    def publish(self, key: str, payload: bytes) -> None:
+        """Non-blocking put on a cached, express publisher (no batching delay)."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, express=True)
+            self._publishers[key] = pub
+        pub.put(payload)
+
+    def subscribe_callback(self, key_expr: str, fn: Callable[[str, bytes], None]) -> None:
+        """Call ``fn(key, payload)`` on the asyncio loop for every sample."""
+        loop = self.loop
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            with contextlib.suppress(RuntimeError):  # loop closed while zenoh still delivers
+                loop.call_soon_threadsafe(fn, str(sample.key_expr), sample.payload.to_bytes())
+
+        self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def subscribe(self, key_expr: str, maxsize: int = 1024) -> asyncio.Queue[tuple[str, bytes]]:
+        """Samples as ``(key, payload)`` in a bounded queue; on overflow the oldest is dropped."""
+        q: asyncio.Queue[tuple[str, bytes]] = asyncio.Queue(maxsize)
+
+        def put(key: str, payload: bytes) -> None:
+            if q.full():
+                q.get_nowait()
+                self.queue_overflows += 1
+            q.put_nowait((key, payload))
+
+        self.subscribe_callback(key_expr, put)
+        return q
+
+    def close(self) -> None:
+        for s in self._subscribers:
+            s.undeclare()
+        for p in self._publishers.values():
+            p.undeclare()
+        self._subscribers.clear()
+        self._publishers.clear()
+        self.session.close()
