@@ -34,6 +34,12 @@ class PaperGains:
     """Tilt limit applied to the thrust direction of eq. (27)."""
     force_rate_hz: float = 400.0
     attitude_rate_hz: float = 200.0
+    torque_map: str = "exact"
+    """"exact": Euler accelerations → body torque through Ψ, J and ω × Jω; "paper": eq. (35)."""
+    motor_model: bool = True
+    """Feed both observers the command passed through the known motor lag (TeamParams.motor_tau)."""
+    force_observer_form: str = "velocity"
+    """"velocity" (acceleration-free z-form of eq. 25) or "acceleration" (uses NavState.acc)."""
 
 
 PAPER_PUBLISHED = PaperGains(

@@ -1,0 +1,257 @@
+"""Thrust-direction (attitude) loop: eq. (36) law, eq. (35) torque, ESO eq. (38).
+
+Per Euler axis j ∈ (φ, θ, ψ) the plant is treated as η̈_j = Γ_j τ_j + D̃_j (eqs. 32–34), with
+Γ = (1/I_x, 1/(I_y cφ), 1/(I_z cφ cθ)). The law (36) is
+
+    τ0 = k3 e_r + k5 de_r/dt,   e_r = k4 (η_d − η) − η̇      (yaw error wrapped to (−π, π]),
+
+de_r/dt a first-order-filtered difference. The commanded Euler acceleration is α = τ0 − D̂ and the
+torque (35) τ = α / Γ. With a perfect D̂ the closed loop per axis is eq. (40).
+
+Torque map (``torque_map``):
+
+- ``"paper"``: τ_j = (τ0_j − D̂_j)/Γ_j, eq. (35) (eq. (39) prints "/ I_x": a typo). The gyroscopic
+  and Euler-coupling terms are left to the observer.
+- ``"exact"`` (default): the Euler acceleration α is mapped to body torque by inverting eqs. (7),
+  (28): τ = J(Ψ α + Ψ̇ η̇) + ω × J ω. The known coupling is then cancelled instead of estimated;
+  at level attitude and zero rates both maps agree (Γ = 1/I).
+
+Observer input (anti-windup): the ESO is fed the Euler acceleration that the torque *actually
+commanded after the clamp* produces through the same model — optionally through the motors'
+first-order lag (``motor_model``) — so a saturated torque never shows up as a disturbance.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
+
+from groundstation.core.control.force import MotorLag
+from groundstation.core.frames import body_rates_to_euler_rates, euler_rate_matrix, wrap_angle
+
+Array = NDArray[np.float64]
+
+TorqueMap = Literal["paper", "exact"]
+
+
+def gamma(inertia: ArrayLike, euler: ArrayLike) -> Array:
+    """Γ of eqs. (32)–(34): (1/I_x, 1/(I_y cφ), 1/(I_z cφ cθ)); (n, 3), (n, 3) → (n, 3)."""
+    inertia = np.asarray(inertia, dtype=float)
+    eta = np.asarray(euler, dtype=float)
+    cphi, cth = np.cos(eta[..., 0]), np.cos(eta[..., 1])
+    return np.stack(
+        [
+            1.0 / inertia[..., 0],
+            1.0 / (inertia[..., 1] * cphi),
+            1.0 / (inertia[..., 2] * cphi * cth),
+        ],
+        axis=-1,
+    )
+
+
+def euler_rate_matrix_dot(euler: ArrayLike, euler_rate: ArrayLike) -> Array:
+    """Ψ̇(η, η̇) = dΨ/dt of eq. (7); (n, 3), (n, 3) → (n, 3, 3)."""
+    eta = np.asarray(euler, dtype=float)
+    deta = np.asarray(euler_rate, dtype=float)
+    cphi, sphi = np.cos(eta[..., 0]), np.sin(eta[..., 0])
+    cth, sth = np.cos(eta[..., 1]), np.sin(eta[..., 1])
+    dphi, dth = deta[..., 0], deta[..., 1]
+    P = np.zeros((*eta.shape[:-1], 3, 3))
+    P[..., 0, 2] = -cth * dth
+    P[..., 1, 1] = -sphi * dphi
+    P[..., 1, 2] = -sth * sphi * dth + cth * cphi * dphi
+    P[..., 2, 1] = -cphi * dphi
+    P[..., 2, 2] = -sth * cphi * dth - cth * sphi * dphi
+    return P
+
+
+def euler_accel_to_torque(
+    alpha: ArrayLike, euler: ArrayLike, omega: ArrayLike, inertia: ArrayLike
+) -> Array:
+    """Body torque that produces Euler acceleration α: τ = J(Ψ α + Ψ̇ η̇) + ω × J ω (eqs. 7, 28)."""
+    eta = np.asarray(euler, dtype=float)
+    w = np.asarray(omega, dtype=float)
+    J = np.asarray(inertia, dtype=float)
+    deta = body_rates_to_euler_rates(eta, w)
+    wdot = np.einsum("...ij,...j->...i", euler_rate_matrix(eta), np.asarray(alpha, dtype=float))
+    wdot = wdot + np.einsum("...ij,...j->...i", euler_rate_matrix_dot(eta, deta), deta)
+    return J * wdot + np.cross(w, J * w)
+
+
+def torque_to_euler_accel(
+    tau: ArrayLike, euler: ArrayLike, omega: ArrayLike, inertia: ArrayLike
+) -> Array:
+    """Inverse of :func:`euler_accel_to_torque`: η̈ = Ψ⁻¹(J⁻¹(τ − ω × J ω) − Ψ̇ η̇)."""
+    eta = np.asarray(euler, dtype=float)
+    w = np.asarray(omega, dtype=float)
+    J = np.asarray(inertia, dtype=float)
+    deta = body_rates_to_euler_rates(eta, w)
+    wdot = (np.asarray(tau, dtype=float) - np.cross(w, J * w)) / J
+    wdot = wdot - np.einsum("...ij,...j->...i", euler_rate_matrix_dot(eta, deta), deta)
+    return body_rates_to_euler_rates(eta, wdot)
+
+
+class TorqueObserver:
+    """Extended state observer of eq. (38), per Euler axis, (n, 3) arrays.
+
+    States ζ̂2 (Euler rate) and ζ̂3 = D̂ (rad/s²); output the measured Euler rate η̇; input
+    u = Γ τ (the Euler acceleration of the applied torque). W5 = 2 W0, W6 = W0²: both error poles
+    at −W0. (ζ̂1, the angle, feeds nothing and is not kept.)
+
+    Discretisation: :meth:`update` integrates the interval that just ended exactly, with u held
+    (zero-order hold) and the measured rate linear in between (first-order hold), via the
+    matrix exponential of the augmented system (cached per dt). Stable for any dt.
+    """
+
+    def __init__(self, W0: float, n: int) -> None:
+        if W0 <= 0.0:
+            raise ValueError(f"W0 must be positive, got {W0}")
+        self.W0 = float(W0)
+        self.W5 = 2.0 * self.W0
+        self.W6 = self.W0**2
+        self.x = np.zeros((n, 3, 2))
+        self._y_prev = np.zeros((n, 3))
+        self._cache: tuple[float, Array] | None = None
+
+    @property
+    def error_matrix(self) -> Array:
+        """A − L C of the (ζ2, ζ3) error dynamics; eigenvalues (−W5 ± √(W5² − 4 W6))/2."""
+        return np.array([[-self.W5, 1.0], [-self.W6, 0.0]])
+
+    @property
+    def D_hat(self) -> Array:
+        return self.x[..., 1]
+
+    def reset(self, euler_rate: ArrayLike, D0: ArrayLike | None = None) -> None:
+        y = np.asarray(euler_rate, dtype=float)
+        self.x = np.zeros((*y.shape, 2))
+        self.x[..., 0] = y
+        if D0 is not None:
+            self.x[..., 1] = D0
+        self._y_prev = y.copy()
+
+    def _discrete(self, dt: float) -> Array:
+        if self._cache is not None and self._cache[0] == dt:
+            return self._cache[1]
+        M = np.zeros((5, 5))
+        M[:2, :2] = self.error_matrix
+        M[0, 2] = 1.0  # input u
+        M[0, 3], M[1, 3] = self.W5, self.W6  # measured rate y
+        M[3, 4] = 1.0  # y' = constant slope
+        E = expm(M * dt)[:2, :]
+        self._cache = (dt, E)
+        return E
+
+    def update(self, dt: float, euler_rate: ArrayLike, u: ArrayLike) -> Array:
+        """Integrate the last interval (length dt) with input u (n, 3) held; ``euler_rate`` (n, 3)
+        the rate measured now. Returns D̂ (n, 3) rad/s²."""
+        y1 = np.asarray(euler_rate, dtype=float)
+        if dt > 0.0:
+            E = self._discrete(float(dt))
+            y0 = self._y_prev
+            slope = (y1 - y0) / dt
+            x0 = self.x
+            x1 = (
+                np.einsum("ij,...j->...i", E[:, :2], x0)
+                + E[:, 2] * np.asarray(u, dtype=float)[..., None]
+                + E[:, 3] * y0[..., None]
+                + E[:, 4] * slope[..., None]
+            )
+            self.x = x1
+        self._y_prev = y1.copy()
+        return self.D_hat
+
+
+class AttitudeLoop:
+    """Eq. (36) law + torque map + clamp + optional ESO, vectorised over n drones.
+
+    ``k3``, ``k4``, ``k5`` (3,) per Euler axis; ``inertia``, ``tau_max`` (n, 3); ``motor_tau``
+    (n,). ``W0`` None disables the observer (D̂ = 0).
+    """
+
+    def __init__(
+        self,
+        inertia: ArrayLike,
+        tau_max: ArrayLike,
+        k3: ArrayLike,
+        k4: ArrayLike,
+        k5: ArrayLike,
+        W0: float | None,
+        derivative_cutoff_hz: float,
+        torque_map: TorqueMap = "exact",
+        motor_tau: ArrayLike | None = None,
+    ) -> None:
+        if torque_map not in ("paper", "exact"):
+            raise ValueError(f"torque_map must be 'paper' or 'exact', got {torque_map!r}")
+        self.inertia = np.asarray(inertia, dtype=float)
+        n = self.inertia.shape[0]
+        self.tau_max = np.asarray(tau_max, dtype=float)
+        self.k3 = np.asarray(k3, dtype=float)
+        self.k4 = np.asarray(k4, dtype=float)
+        self.k5 = np.asarray(k5, dtype=float)
+        self.cutoff_hz = float(derivative_cutoff_hz)
+        self.torque_map: TorqueMap = torque_map
+        self.observer = TorqueObserver(W0, n) if W0 else None
+        self._motor = MotorLag(np.zeros(n) if motor_tau is None else motor_tau, (n, 3))
+        self.tau_cmd = np.zeros((n, 3))
+        self._er_prev: Array | None = None
+        self._der = np.zeros((n, 3))
+        self._prev_eta = np.zeros((n, 3))
+        self._prev_omega = np.zeros((n, 3))
+
+    @property
+    def D_hat(self) -> Array:
+        if self.observer is None:
+            return np.zeros_like(self.tau_cmd)
+        return self.observer.D_hat.copy()
+
+    def reset(self, euler: ArrayLike, omega: ArrayLike, tau: ArrayLike | None = None) -> None:
+        eta = np.asarray(euler, dtype=float)
+        w = np.asarray(omega, dtype=float)
+        self.tau_cmd = np.zeros_like(eta) if tau is None else np.array(tau, dtype=float)
+        self._motor.reset(self.tau_cmd)
+        self._er_prev = None
+        self._der = np.zeros_like(eta)
+        self._prev_eta = eta.copy()
+        self._prev_omega = w.copy()
+        if self.observer is not None:
+            self.observer.reset(body_rates_to_euler_rates(eta, w))
+
+    def _applied_accel(self, tau: Array, eta: Array, omega: Array) -> Array:
+        """Euler acceleration the model attributes to body torque τ (the ESO input u)."""
+        if self.torque_map == "paper":
+            return gamma(self.inertia, eta) * tau
+        return torque_to_euler_accel(tau, eta, omega, self.inertia)
+
+    def step(self, dt: float, euler: ArrayLike, omega: ArrayLike, euler_d: ArrayLike) -> Array:
+        """One run of the loop (dt since the previous run); returns clamped body torques (n, 3)."""
+        eta = np.asarray(euler, dtype=float)
+        w = np.asarray(omega, dtype=float)
+        deta = body_rates_to_euler_rates(eta, w)
+        # Observer: integrate the interval that ended now with the torque that acted over it.
+        if self.observer is not None and dt > 0.0:
+            tau_mean = self._motor.advance(dt, self.tau_cmd)
+            u = self._applied_accel(tau_mean, self._prev_eta, self._prev_omega)
+            self.observer.update(dt, deta, u)
+        D_hat = self.D_hat
+        # Law (36).
+        e_r = self.k4 * wrap_angle(np.asarray(euler_d, dtype=float) - eta) - deta
+        if self._er_prev is not None and dt > 0.0:
+            raw = (e_r - self._er_prev) / dt
+            a = 1.0 - np.exp(-2.0 * np.pi * self.cutoff_hz * dt)
+            self._der = self._der + a * (raw - self._der)
+        self._er_prev = e_r
+        alpha = self.k3 * e_r + self.k5 * self._der - D_hat
+        # Torque (35) or the exact inverse map; clamp; remember what was commanded.
+        if self.torque_map == "paper":
+            tau = alpha / gamma(self.inertia, eta)
+        else:
+            tau = euler_accel_to_torque(alpha, eta, w, self.inertia)
+        tau = np.clip(tau, -self.tau_max, self.tau_max)
+        self.tau_cmd = tau
+        self._prev_eta = eta.copy()
+        self._prev_omega = w.copy()
+        return tau.copy()

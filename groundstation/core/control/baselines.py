@@ -1,0 +1,108 @@
+"""Baselines with the same interface as the paper's controller.
+
+- :class:`NoObserverController`: the paper's laws with D̂ replaced by the own-weight feed-forward
+  (μ = μ0 + m g e3) and no torque observer. A constant unmodelled force F then leaves a steady
+  error F / (m (1 + k1 k2)) on its axis.
+- :class:`CascadeController`: a stock-autopilot-like PID cascade. Position P → velocity PID →
+  acceleration (+ reference feed-forward + own weight) → thrust and attitude via eq. (27);
+  attitude P (on Euler errors, turned into body rates through Ψ) → rate PID → τ = J α + ω × J ω.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groundstation.core.control.gains import CascadeGains, PaperGains
+from groundstation.core.control.paper import PaperController
+from groundstation.core.control.thrust_direction import thrust_direction
+from groundstation.core.control.types import Array, AttitudeCommand, NavState, Reference
+from groundstation.core.frames import GRAVITY, euler_rate_matrix, wrap_angle
+from groundstation.core.vehicle import TeamParams
+
+
+class NoObserverController(PaperController):
+    """Eqs. (22), (27), (36), (35) without either observer: μ = μ0 + m g e3, D̂_η = 0."""
+
+    name = "no-observer"
+
+    def __init__(self, team: TeamParams, gains: PaperGains | None = None) -> None:
+        super().__init__(team, gains, use_force_observer=False, use_torque_observer=False)
+
+
+class CascadeController:
+    """PID cascade (see module docstring); gains in :class:`CascadeGains`.
+
+    The velocity integrator (acceleration units) is clamped to ``vel_i_limit`` and frozen on an
+    axis while the thrust or tilt is saturated; the rate integrator (rad/s²) is clamped to
+    ±``rate_i_limit``. Velocity D acts on the measured acceleration (no derivative kick).
+    """
+
+    name = "cascade"
+    rate_i_limit = 20.0
+
+    def __init__(self, team: TeamParams, gains: CascadeGains | None = None) -> None:
+        self.team = team
+        self.gains = g = gains or CascadeGains()
+        self.force_rate_hz = g.force_rate_hz
+        self.attitude_rate_hz = g.attitude_rate_hz
+        n = team.n
+        self._mass = np.asarray(team.mass, dtype=float)
+        self._J = np.asarray(team.inertia, dtype=float)
+        self._tilt = np.deg2rad(g.tilt_max_deg)
+        self._vi = np.zeros((n, 3))
+        self._ri = np.zeros((n, 3))
+        self._rate_err_prev: Array | None = None
+
+    def reset(self, nav: NavState) -> None:
+        n = self.team.n
+        self._vi = np.zeros((n, 3))
+        self._ri = np.zeros((n, 3))
+        self._rate_err_prev = None
+
+    def force_step(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
+        g = self.gains
+        v_sp = np.asarray(g.pos_p) * (ref.pos - nav.pos) + ref.vel
+        ev = v_sp - nav.vel
+        acc = (
+            np.asarray(g.vel_p) * ev
+            + self._vi
+            - np.asarray(g.vel_d) * (nav.acc - ref.acc)
+            + ref.acc
+        )
+        mu = self._mass[:, None] * (acc + np.array([0.0, 0.0, GRAVITY]))
+        f_d, eta_d = thrust_direction(mu, ref.yaw, self.team.f_max, self._tilt)
+        # Anti-windup: integrate only while the command is achievable.
+        saturated = (f_d >= self.team.f_max - 1e-9) | (f_d <= 0.0)
+        tilt = np.arctan2(np.hypot(mu[:, 0], mu[:, 1]), mu[:, 2])
+        saturated = saturated | (tilt > self._tilt)
+        if dt > 0.0:
+            step = np.where(saturated[:, None], 0.0, np.asarray(g.vel_i) * ev * dt)
+            self._vi = np.clip(self._vi + step, -g.vel_i_limit, g.vel_i_limit)
+        return AttitudeCommand(thrust=f_d, euler=eta_d)
+
+    def attitude_step(self, dt: float, nav: NavState, cmd: AttitudeCommand) -> Array:
+        g = self.gains
+        eta = nav.euler
+        e_eta = wrap_angle(cmd.euler - eta)
+        rate_sp = np.einsum("nij,nj->ni", euler_rate_matrix(eta), np.asarray(g.att_p) * e_eta)
+        e_w = rate_sp - nav.omega
+        if self._rate_err_prev is None or dt <= 0.0:
+            d = np.zeros_like(e_w)
+        else:
+            d = (e_w - self._rate_err_prev) / dt
+        self._rate_err_prev = e_w
+        alpha = np.asarray(g.rate_p) * e_w + self._ri + np.asarray(g.rate_d) * d
+        w = nav.omega
+        tau = self._J * alpha + np.cross(w, self._J * w)
+        tau_c = np.clip(tau, -self.team.tau_max, self.team.tau_max)
+        if dt > 0.0:
+            free = np.abs(tau_c - tau) < 1e-12
+            step = np.where(free, np.asarray(g.rate_i) * e_w * dt, 0.0)
+            self._ri = np.clip(self._ri + step, -self.rate_i_limit, self.rate_i_limit)
+        return tau_c
+
+    def force_disturbance(self) -> Array:
+        return np.zeros((self.team.n, 3))
+
+    def torque_disturbance(self) -> Array:
+        return np.zeros((self.team.n, 3))

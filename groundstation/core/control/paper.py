@@ -1,0 +1,118 @@
+"""The paper's two-rate controller: backstepping force loop with force observer (eqs. 12, 22,
+25, 27) and thrust-direction loop with torque ESO (eqs. 35, 36, 38). In each loop the
+controller acts first, then the observer takes the command just issued (section V.A).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groundstation.core.control.attitude import AttitudeLoop
+from groundstation.core.control.force import ForceObserver, force_control
+from groundstation.core.control.gains import PaperGains
+from groundstation.core.control.thrust_direction import thrust_direction
+from groundstation.core.control.types import Array, AttitudeCommand, NavState, Reference
+from groundstation.core.frames import GRAVITY, euler_to_rot
+from groundstation.core.vehicle import TeamParams
+
+
+class PaperController:
+    """Implements :class:`~groundstation.core.control.types.TeamController` for n drones.
+
+    Force loop (``force_step``, 400 Hz): D̂ ← observer over the last interval; μ = μ0 − D̂
+    (eqs. 22, 12); (f_d, η_d) from eq. (27) with clamps; the observer records f_d.
+    Attitude loop (``attitude_step``, 200 Hz): ESO over the last interval with the clamped torque
+    that acted; τ from eqs. (36), (35) (or the exact Euler map, see ``PaperGains.torque_map``).
+
+    ``use_force_observer=False`` replaces D̂ by the own-weight feed-forward −m g e3;
+    ``use_torque_observer=False`` sets D̂_η = 0 (used by the no-observer baseline).
+    """
+
+    name = "paper"
+
+    def __init__(
+        self,
+        team: TeamParams,
+        gains: PaperGains | None = None,
+        *,
+        use_force_observer: bool = True,
+        use_torque_observer: bool = True,
+    ) -> None:
+        self.team = team
+        self.gains = gains = gains or PaperGains()
+        self.force_rate_hz = gains.force_rate_hz
+        self.attitude_rate_hz = gains.attitude_rate_hz
+        n = team.n
+        self._mass = np.asarray(team.mass, dtype=float)
+        self._k1 = np.asarray(gains.k1, dtype=float)
+        self._k2 = np.asarray(gains.k2, dtype=float)
+        self._tilt = np.deg2rad(gains.tilt_max_deg)
+        motor_tau = team.motor_tau if gains.motor_model else None
+        self.force_observer = (
+            ForceObserver(
+                self._mass,
+                gains.W3,
+                mode=gains.force_observer_form,  # type: ignore[arg-type]
+                motor_tau=motor_tau,
+            )
+            if use_force_observer
+            else None
+        )
+        self.attitude = AttitudeLoop(
+            team.inertia,
+            team.tau_max,
+            gains.k3,
+            gains.k4,
+            gains.k5,
+            gains.W0 if use_torque_observer else None,
+            gains.derivative_cutoff_hz,
+            torque_map=gains.torque_map,  # type: ignore[arg-type]
+            motor_tau=motor_tau,
+        )
+        self._weight = np.zeros((n, 3))
+        self._weight[:, 2] = -self._mass * GRAVITY
+        self._D_hat = self._weight.copy()
+
+    def reset(
+        self,
+        nav: NavState,
+        force_disturbance: Array | None = None,
+        thrust: Array | None = None,
+    ) -> None:
+        """Forget all state and start from ``nav``.
+
+        D̂ starts at ``force_disturbance`` (default −m g e3, the own weight: right in flight,
+        wrong while the floor carries the drone — reset at take-off, see ForceObserver); the
+        motor-lag models start at ``thrust`` (default m g) and zero torque.
+        """
+        b = euler_to_rot(nav.euler)[..., :, 2]
+        D0 = self._weight if force_disturbance is None else force_disturbance
+        if self.force_observer is not None:
+            self.force_observer.reset(nav.vel, b, D0=D0, thrust=thrust)
+            self._D_hat = self.force_observer.D_hat.copy()
+        else:
+            self._D_hat = self._weight.copy()
+        self.attitude.reset(nav.euler, nav.omega)
+
+    def force_step(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
+        b = euler_to_rot(nav.euler)[..., :, 2]
+        if self.force_observer is not None:
+            self._D_hat = self.force_observer.update(dt, nav.vel, b, acc=nav.acc).copy()
+        mu = force_control(
+            self._mass, self._k1, self._k2, nav.pos, nav.vel, ref.pos, ref.vel, ref.acc, self._D_hat
+        )
+        f_d, eta_d = thrust_direction(mu, ref.yaw, self.team.f_max, self._tilt)
+        if self.force_observer is not None:
+            self.force_observer.record_thrust(f_d)
+        return AttitudeCommand(thrust=f_d, euler=eta_d)
+
+    def attitude_step(self, dt: float, nav: NavState, cmd: AttitudeCommand) -> Array:
+        return self.attitude.step(dt, nav.euler, nav.omega, cmd.euler)
+
+    def force_disturbance(self) -> Array:
+        if self.force_observer is None:
+            return np.zeros_like(self._D_hat)
+        return self._D_hat.copy()
+
+    def torque_disturbance(self) -> Array:
+        return self.attitude.D_hat
