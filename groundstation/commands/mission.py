@@ -35,10 +35,10 @@ def run(args: argparse.Namespace) -> int:
         if action == "check":
             print(f"{args.file}: ok ({len(mission.ids)} drones, {len(mission.plan)} steps)")
             return 0
-        from groundstation.core.planning.reference import PlanError, compile_mission
+        from groundstation.core.planning.reference import PlanError, compile_plan
 
         try:
-            plan = compile_mission(mission)
+            plan = compile_plan(mission)
         except PlanError as e:
             print(f"{args.file}: {e}", file=sys.stderr)
             return 1
