@@ -1,0 +1,405 @@
+"""The numba inner loop: ``steps`` fixed physics steps of a whole (possibly batched) world.
+
+State is packed in a few 2-D float arrays (one row per body, columns below) to keep the call
+overhead low. Integrator: semi-implicit (symplectic) Euler, forces from the positions and velocities
+at the start of the step; quaternions advanced by the exact exponential map of the new body rate.
+
+Per step, for every drone i (payload j = payload_of[i]):
+
+- motor lag: f ← f + α (clip(f_cmd, 0, f_max) − f), τ likewise within ±τ_max, α = 1 − e^(−dt/τ_m);
+- cable (tension only): d = ‖x_j − x_i‖, q = (x_j − x_i)/d; T = max(0, k (d − l) + c ḋ) if d > l else 0;
+- eq. (2): m ẍ_i = f R e3 − m g e3 + T q + D1, D1 = −½ ρ C_dA |v − w| (v − w);
+- eq. (28): J ω̇ + ω × J ω = τ;
+- eq. (4): m0 ẍ0 = −Σ T q − m0 g e3 + D3;
+- floor: velocity-level inelastic contact with Coulomb friction (impulse μ J_n on the horizontal
+  velocity), bodies projected onto the floor; a drone in contact is levelled (yaw kept) and stops
+  rotating. Boxes and the ceiling exert no force: touching them is a collision *event*.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from groundstation.core.physics.wind import blower_profile
+
+# drone state columns
+X_POS, X_VEL, X_QUAT, X_OMEGA, X_F, X_TAU, X_ACC, X_CONTACT = 0, 3, 6, 10, 13, 14, 17, 20
+NX = 21
+# drone parameter columns
+P_M, P_J, P_R, P_H, P_FMAX, P_TMAX, P_ALPHA, P_CDA, P_LEN, P_FIXED = 0, 1, 4, 5, 6, 7, 10, 11, 12, 13
+NP = 14
+# payload state columns
+Y_POS, Y_VEL, Y_ACC, Y_CONTACT = 0, 3, 6, 9
+NY = 10
+# payload parameter columns
+Q_M, Q_CDA, Q_R = 0, 1, 2
+NQ = 3
+# scalars
+S_DT, S_G, S_RHO, S_K, S_C, S_FLOOR, S_CEIL, S_MU, S_CRASH, S_T = range(10)
+NS = 10
+# event kinds
+EV_DRONE, EV_PAYLOAD, EV_CABLE, EV_SLACK = 0, 1, 2, 3
+
+
+@njit(cache=True, inline="always")
+def _box_point(x, y, z, lo, hi):
+    qx = abs(x - 0.5 * (lo[0] + hi[0])) - 0.5 * (hi[0] - lo[0])
+    qy = abs(y - 0.5 * (lo[1] + hi[1])) - 0.5 * (hi[1] - lo[1])
+    qz = abs(z - 0.5 * (lo[2] + hi[2])) - 0.5 * (hi[2] - lo[2])
+    out = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
+    return out + min(max(qx, max(qy, qz)), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _box_cylinder(x, y, z, r, half, lo, hi):
+    qx = abs(x - 0.5 * (lo[0] + hi[0])) - 0.5 * (hi[0] - lo[0])
+    qy = abs(y - 0.5 * (lo[1] + hi[1])) - 0.5 * (hi[1] - lo[1])
+    dxy = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2) + min(max(qx, qy), 0.0) - r
+    dz = max(lo[2] - (z + half), (z - half) - hi[2])
+    out = math.sqrt(max(dxy, 0.0) ** 2 + max(dz, 0.0) ** 2)
+    return out + min(max(dxy, dz), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi):
+    t0 = 0.0
+    t1 = 1.0
+    a = (ax, ay, az)
+    d = (bx - ax, by - ay, bz - az)
+    for k in range(3):
+        if d[k] == 0.0:
+            if a[k] < lo[k] or a[k] > hi[k]:
+                return False
+        else:
+            u = (lo[k] - a[k]) / d[k]
+            v = (hi[k] - a[k]) / d[k]
+            if u > v:
+                u, v = v, u
+            t0 = max(t0, u)
+            t1 = min(t1, v)
+            if t0 > t1:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _record(ev_f, ev_i, ev_n, t, kind, idx, obs, other, x, y, z, depth):
+    m = ev_n[0]
+    if m < ev_f.shape[0]:
+        ev_f[m, 0] = t
+        ev_f[m, 1] = x
+        ev_f[m, 2] = y
+        ev_f[m, 3] = z
+        ev_f[m, 4] = depth
+        ev_i[m, 0] = kind
+        ev_i[m, 1] = idx
+        ev_i[m, 2] = obs
+        ev_i[m, 3] = other
+        ev_n[0] = m + 1
+    else:
+        ev_n[1] += 1
+
+
+@njit(cache=True, inline="always")
+def _wind(x, y, z, wc, gust, b, B, bspeed):
+    wx = wc[0] + gust[b, 0]
+    wy = wc[1] + gust[b, 1]
+    wz = wc[2] + gust[b, 2]
+    for k in range(B.shape[0]):
+        s = bspeed[k] * blower_profile(x, y, z, B, k)
+        if s != 0.0:
+            wx += s * B[k, 6]
+            wy += s * B[k, 7]
+            wz += s * B[k, 8]
+    return wx, wy, wz
+
+
+@njit(cache=True)
+def _floor_contact(vel, pos, half, floor, mu, dt):
+    """Inelastic floor contact on a (3,) velocity (after the free update); returns (hit, v_in)."""
+    if pos[2] + vel[2] * dt >= floor + half:
+        return False, 0.0
+    v_in = -vel[2]
+    if v_in > 0.0:
+        vel[2] = 0.0
+        vt = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+        dv = mu * v_in
+        if vt <= dv:
+            vel[0] = 0.0
+            vel[1] = 0.0
+        else:
+            s = 1.0 - dv / vt
+            vel[0] *= s
+            vel[1] *= s
+    return True, v_in
+
+
+@njit(cache=True)
+def run_steps(
+    X,
+    P,
+    pof,
+    Y,
+    Q,
+    cmd,
+    S,
+    box_lo,
+    box_hi,
+    wc,
+    gust,
+    B,
+    bspeed,
+    pairs,
+    tension,
+    taut,
+    dforce,
+    wind_out,
+    coll,
+    pair_coll,
+    ev_f,
+    ev_i,
+    ev_n,
+    steps,
+):
+    """Advance the world ``steps`` physics steps with the commands ``cmd`` (n, 4) held."""
+    n = X.shape[0]
+    npay = Y.shape[0]
+    nb = box_lo.shape[0]
+    dt = S[S_DT]
+    g = S[S_G]
+    rho = S[S_RHO]
+    kc = S[S_K]
+    cc = S[S_C]
+    floor = S[S_FLOOR]
+    ceil = S[S_CEIL]
+    mu = S[S_MU]
+    crash = S[S_CRASH]
+    pf = np.zeros((npay, 3))
+    v = np.zeros(3)
+    c_ceil = nb
+    c_floor = nb + 1
+    c_drone = nb + 2
+    for _ in range(steps):
+        t = S[S_T]
+        pf[:, :] = 0.0
+        # --- cables -------------------------------------------------------------------------
+        for i in range(n):
+            j = pof[i]
+            dx = Y[j, 0] - X[i, 0]
+            dy = Y[j, 1] - X[i, 1]
+            dz = Y[j, 2] - X[i, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            T = 0.0
+            if d > P[i, P_LEN] and d > 0.0:
+                qx, qy, qz = dx / d, dy / d, dz / d
+                ddot = (
+                    (Y[j, 3] - X[i, 3]) * qx + (Y[j, 4] - X[i, 4]) * qy + (Y[j, 5] - X[i, 5]) * qz
+                )
+                T = kc * (d - P[i, P_LEN]) + cc * ddot
+                if T < 0.0:
+                    T = 0.0
+                tension[i] = T
+                is_taut = True
+            else:
+                qx = qy = qz = 0.0
+                tension[i] = 0.0
+                is_taut = False
+            if taut[i] and not is_taut and X[i, X_CONTACT] == 0.0 and Y[j, Y_CONTACT] == 0.0:
+                _record(ev_f, ev_i, ev_n, t, EV_SLACK, i, -1, j, X[i, 0], X[i, 1], X[i, 2], 0.0)
+            taut[i] = is_taut
+            # force on drone i: T q; on its payload: -T q
+            dforce[i, 0] = T * qx
+            dforce[i, 1] = T * qy
+            dforce[i, 2] = T * qz
+            pf[j, 0] -= T * qx
+            pf[j, 1] -= T * qy
+            pf[j, 2] -= T * qz
+        # --- drones -------------------------------------------------------------------------
+        for i in range(n):
+            m = P[i, P_M]
+            w0, w1, w2 = _wind(X[i, 0], X[i, 1], X[i, 2], wc, gust, i, B, bspeed)
+            wind_out[i, 0] = w0
+            wind_out[i, 1] = w1
+            wind_out[i, 2] = w2
+            rx = X[i, 3] - w0
+            ry = X[i, 4] - w1
+            rz = X[i, 5] - w2
+            kd = -0.5 * rho * P[i, P_CDA] * math.sqrt(rx * rx + ry * ry + rz * rz)
+            dforce[i, 0] += kd * rx
+            dforce[i, 1] += kd * ry
+            dforce[i, 2] += kd * rz - m * g
+            # motor lag
+            a = P[i, P_ALPHA]
+            fc = min(max(cmd[i, 0], 0.0), P[i, P_FMAX])
+            X[i, X_F] += a * (fc - X[i, X_F])
+            for k in range(3):
+                tm = P[i, P_TMAX + k]
+                tc = min(max(cmd[i, 1 + k], -tm), tm)
+                X[i, X_TAU + k] += a * (tc - X[i, X_TAU + k])
+            if P[i, P_FIXED] != 0.0:
+                X[i, 3] = X[i, 4] = X[i, 5] = 0.0
+                X[i, X_ACC] = X[i, X_ACC + 1] = X[i, X_ACC + 2] = 0.0
+                X[i, 10] = X[i, 11] = X[i, 12] = 0.0
+                continue
+            qw, qx, qy, qz = X[i, 6], X[i, 7], X[i, 8], X[i, 9]
+            # R e3 (third column)
+            f = X[i, X_F]
+            ux = 2.0 * (qx * qz + qw * qy)
+            uy = 2.0 * (qy * qz - qw * qx)
+            uz = 1.0 - 2.0 * (qx * qx + qy * qy)
+            for k in range(3):
+                v[k] = X[i, 3 + k]
+            v0x, v0y, v0z = v[0], v[1], v[2]
+            v[0] += (f * ux + dforce[i, 0]) / m * dt
+            v[1] += (f * uy + dforce[i, 1]) / m * dt
+            v[2] += (f * uz + dforce[i, 2]) / m * dt
+            half = 0.5 * P[i, P_H]
+            hit, v_in = _floor_contact(v, X[i, 0:3], half, floor, mu, dt)
+            if hit:
+                # the contact force belongs to the disturbance (all but the thrust)
+                dforce[i, 0] = m * (v[0] - v0x) / dt - f * ux
+                dforce[i, 1] = m * (v[1] - v0y) / dt - f * uy
+                dforce[i, 2] = m * (v[2] - v0z) / dt - f * uz
+                if coll[i, c_floor] == 0 and v_in > crash:
+                    _record(
+                        ev_f, ev_i, ev_n, t, EV_DRONE, i, c_floor, -1, X[i, 0], X[i, 1], X[i, 2],
+                        -v_in,
+                    )
+                coll[i, c_floor] = 1
+            else:
+                coll[i, c_floor] = 0
+            for k in range(3):
+                X[i, X_ACC + k] = (v[k] - X[i, 3 + k]) / dt
+                X[i, 3 + k] = v[k]
+                X[i, k] += v[k] * dt
+            # rotation, eq. (28)
+            Jx, Jy, Jz = P[i, P_J], P[i, P_J + 1], P[i, P_J + 2]
+            p_, q_, r_ = X[i, 10], X[i, 11], X[i, 12]
+            if hit:
+                X[i, 2] = max(X[i, 2], floor + half)
+                X[i, X_CONTACT] = 1.0
+                yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                X[i, 6] = math.cos(0.5 * yaw)
+                X[i, 7] = 0.0
+                X[i, 8] = 0.0
+                X[i, 9] = math.sin(0.5 * yaw)
+                X[i, 10] = X[i, 11] = X[i, 12] = 0.0
+            else:
+                X[i, X_CONTACT] = 0.0
+                p_ += dt * (X[i, X_TAU] - (Jz - Jy) * q_ * r_) / Jx
+                q_ += dt * (X[i, X_TAU + 1] - (Jx - Jz) * r_ * p_) / Jy
+                r_ += dt * (X[i, X_TAU + 2] - (Jy - Jx) * p_ * q_) / Jz
+                X[i, 10], X[i, 11], X[i, 12] = p_, q_, r_
+                wn = math.sqrt(p_ * p_ + q_ * q_ + r_ * r_)
+                if wn > 1e-12:
+                    h = 0.5 * wn * dt
+                    s = math.sin(h) / wn
+                    dw, dx_, dy_, dz_ = math.cos(h), p_ * s, q_ * s, r_ * s
+                    nw = qw * dw - qx * dx_ - qy * dy_ - qz * dz_
+                    nx = qw * dx_ + qx * dw + qy * dz_ - qz * dy_
+                    ny = qw * dy_ - qx * dz_ + qy * dw + qz * dx_
+                    nz = qw * dz_ + qx * dy_ - qy * dx_ + qz * dw
+                    nn = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+                    X[i, 6], X[i, 7], X[i, 8], X[i, 9] = nw / nn, nx / nn, ny / nn, nz / nn
+        # --- payloads -----------------------------------------------------------------------
+        for j in range(npay):
+            m = Q[j, Q_M]
+            w0, w1, w2 = _wind(Y[j, 0], Y[j, 1], Y[j, 2], wc, gust, n + j, B, bspeed)
+            wind_out[n + j, 0] = w0
+            wind_out[n + j, 1] = w1
+            wind_out[n + j, 2] = w2
+            rx = Y[j, 3] - w0
+            ry = Y[j, 4] - w1
+            rz = Y[j, 5] - w2
+            kd = -0.5 * rho * Q[j, Q_CDA] * math.sqrt(rx * rx + ry * ry + rz * rz)
+            for k in range(3):
+                v[k] = Y[j, 3 + k]
+            v[0] += (pf[j, 0] + kd * rx) / m * dt
+            v[1] += (pf[j, 1] + kd * ry) / m * dt
+            v[2] += (pf[j, 2] + kd * rz - m * g) / m * dt
+            hit, v_in = _floor_contact(v, Y[j, 0:3], Q[j, Q_R], floor, mu, dt)
+            row = n + j
+            if hit:
+                if coll[row, c_floor] == 0 and v_in > crash:
+                    _record(
+                        ev_f, ev_i, ev_n, t, EV_PAYLOAD, j, c_floor, -1, Y[j, 0], Y[j, 1], Y[j, 2],
+                        -v_in,
+                    )
+                coll[row, c_floor] = 1
+            else:
+                coll[row, c_floor] = 0
+            for k in range(3):
+                Y[j, Y_ACC + k] = (v[k] - Y[j, 3 + k]) / dt
+                Y[j, 3 + k] = v[k]
+                Y[j, k] += v[k] * dt
+            if hit:
+                Y[j, 2] = max(Y[j, 2], floor + Q[j, Q_R])
+                Y[j, Y_CONTACT] = 1.0
+            else:
+                Y[j, Y_CONTACT] = 0.0
+        # --- collision events (rising edges per body/obstacle pair) ------------------------
+        for i in range(n):
+            half = 0.5 * P[i, P_H]
+            r = P[i, P_R]
+            for b in range(nb):
+                dd = _box_cylinder(X[i, 0], X[i, 1], X[i, 2], r, half, box_lo[b], box_hi[b])
+                now = 1 if dd < 0.0 else 0
+                if now and not coll[i, b]:
+                    _record(ev_f, ev_i, ev_n, t, EV_DRONE, i, b, -1, X[i, 0], X[i, 1], X[i, 2], dd)
+                coll[i, b] = now
+                j = pof[i]
+                hitc = _segment_hits_box(
+                    X[i, 0], X[i, 1], X[i, 2], Y[j, 0], Y[j, 1], Y[j, 2], box_lo[b], box_hi[b]
+                )
+                row = n + npay + i
+                if hitc and not coll[row, b]:
+                    _record(ev_f, ev_i, ev_n, t, EV_CABLE, i, b, j, X[i, 0], X[i, 1], X[i, 2], 0.0)
+                coll[row, b] = 1 if hitc else 0
+            dc = ceil - (X[i, 2] + half)
+            now = 1 if dc < 0.0 else 0
+            if now and not coll[i, c_ceil]:
+                _record(ev_f, ev_i, ev_n, t, EV_DRONE, i, c_ceil, -1, X[i, 0], X[i, 1], X[i, 2], dc)
+            coll[i, c_ceil] = now
+            j = pof[i]
+            row = n + npay + i
+            now = 1 if max(X[i, 2], Y[j, 2]) > ceil else 0
+            if now and not coll[row, c_ceil]:
+                _record(ev_f, ev_i, ev_n, t, EV_CABLE, i, c_ceil, j, X[i, 0], X[i, 1], X[i, 2], 0.0)
+            coll[row, c_ceil] = now
+        for j in range(npay):
+            r = Q[j, Q_R]
+            row = n + j
+            for b in range(nb):
+                dd = _box_point(Y[j, 0], Y[j, 1], Y[j, 2], box_lo[b], box_hi[b]) - r
+                now = 1 if dd < 0.0 else 0
+                if now and not coll[row, b]:
+                    _record(
+                        ev_f, ev_i, ev_n, t, EV_PAYLOAD, j, b, -1, Y[j, 0], Y[j, 1], Y[j, 2], dd
+                    )
+                coll[row, b] = now
+            dc = ceil - (Y[j, 2] + r)
+            now = 1 if dc < 0.0 else 0
+            if now and not coll[row, c_ceil]:
+                _record(
+                    ev_f, ev_i, ev_n, t, EV_PAYLOAD, j, c_ceil, -1, Y[j, 0], Y[j, 1], Y[j, 2], dc
+                )
+            coll[row, c_ceil] = now
+        for m_ in range(pairs.shape[0]):
+            a_ = pairs[m_, 0]
+            b_ = pairs[m_, 1]
+            dxy = math.hypot(X[a_, 0] - X[b_, 0], X[a_, 1] - X[b_, 1]) - P[a_, P_R] - P[b_, P_R]
+            dzz = abs(X[a_, 2] - X[b_, 2]) - 0.5 * (P[a_, P_H] + P[b_, P_H])
+            dd = max(dxy, dzz)
+            now = 1 if dd < 0.0 else 0
+            if now and not pair_coll[m_]:
+                _record(
+                    ev_f, ev_i, ev_n, t, EV_DRONE, a_, c_drone, b_, X[a_, 0], X[a_, 1], X[a_, 2], dd
+                )
+                _record(
+                    ev_f, ev_i, ev_n, t, EV_DRONE, b_, c_drone, a_, X[b_, 0], X[b_, 1], X[b_, 2], dd
+                )
+            pair_coll[m_] = now
+        S[S_T] = t + dt

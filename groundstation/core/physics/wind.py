@@ -1,0 +1,166 @@
+"""Wind: a constant field, turbulent gusts and blower zones (the paper's experiment 2).
+
+The wind at a point is w(x, t) = w_const + g_b(t) + Σ_k s_k(t) · P_k(x) · d_k for body b, where
+
+- g_b is the gust of body b: a first-order Gauss–Markov (the first-order form of the Dryden
+  spectrum), stationary standard deviation ``gust_intensity`` horizontally and
+  ``gust_vertical_ratio`` × that vertically, time constant τ = L / V with L the length scale and V
+  ``gust_reference_speed`` (Dryden's frozen-turbulence airspeed; a hovering team sees the gusts
+  the mean wind carries past it). Each body has its own gust (conservative: the drones of a team
+  are pushed apart, not together). Gusts are updated exactly (discretised Gauss–Markov) at
+  ``update_hz`` and held between updates, so the per-physics-step cost is nil;
+- P_k is a blower's spatial profile: a product over axes of smoothsteps, 1 deeper than edge/2
+  inside the box, 0 farther than edge/2 outside, 1/2 on the faces;
+- s_k(t) = s_min + (s_max − s_min) Φ(u_k(t)), u_k a unit Gauss–Markov process with time constant
+  ``fluctuation_time`` and Φ the normal CDF: the speed wanders smoothly and uniformly over
+  [s_min, s_max] (3–7 m/s in the paper), never outside it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BlowerZone:
+    """A box [lo, hi] of wind along ``direction`` with a fluctuating speed in [min, max] m/s."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    speed_min: float = 3.0
+    speed_max: float = 7.0
+    edge: float = 0.4
+    """Width of the smooth ramp across each face, m."""
+    fluctuation_time: float = 1.0
+    """Correlation time of the speed fluctuation, s."""
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.direction, dtype=float).reshape(3)
+        nd = float(np.linalg.norm(d))
+        if nd == 0.0:
+            raise ValueError("blower direction must be non-zero")
+        if not 0.0 <= self.speed_min <= self.speed_max:
+            raise ValueError("need 0 <= speed_min <= speed_max")
+        object.__setattr__(self, "direction", tuple(float(v) for v in d / nd))
+        object.__setattr__(self, "lo", tuple(float(v) for v in np.asarray(self.lo, float)))
+        object.__setattr__(self, "hi", tuple(float(v) for v in np.asarray(self.hi, float)))
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    constant: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_intensity: float = 0.0
+    """Horizontal gust standard deviation σ, m/s."""
+    gust_length_scale: float = 5.0
+    """Dryden length scale L, m."""
+    gust_reference_speed: float = 2.0
+    """Airspeed V for the gust time constant τ = L / V, m/s."""
+    gust_vertical_ratio: float = 0.5
+    update_hz: float = 100.0
+    """Rate at which gusts and blower speeds are updated (and held), Hz."""
+    blowers: tuple[BlowerZone, ...] = ()
+
+
+def blower_array(blowers: tuple[BlowerZone, ...]) -> Array:
+    """Pack blowers as (nb, 10): lo(3), hi(3), direction(3), edge."""
+    out = np.zeros((len(blowers), 10))
+    for k, b in enumerate(blowers):
+        out[k, 0:3] = b.lo
+        out[k, 3:6] = b.hi
+        out[k, 6:9] = b.direction
+        out[k, 9] = max(b.edge, 1e-9)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _smooth(u: float) -> float:
+    if u <= 0.0:
+        return 0.0
+    if u >= 1.0:
+        return 1.0
+    return u * u * (3.0 - 2.0 * u)
+
+
+@njit(cache=True)
+def blower_profile(x: float, y: float, z: float, B: np.ndarray, k: int) -> float:
+    """P_k(x) of blower row k of the packed array B."""
+    e = B[k, 9]
+    h = 0.5 * e
+    p = _smooth((x - B[k, 0] + h) / e) * _smooth((B[k, 3] - x + h) / e)
+    if p == 0.0:
+        return 0.0
+    p *= _smooth((y - B[k, 1] + h) / e) * _smooth((B[k, 4] - y + h) / e)
+    if p == 0.0:
+        return 0.0
+    # smoothstep up across lo, down across hi, each over [face - e/2, face + e/2]
+    return p * _smooth((z - B[k, 2] + h) / e) * _smooth((B[k, 5] - z + h) / e)
+
+
+def wind_at(
+    pos: ArrayLike, config: WindConfig, blower_speed: ArrayLike, gust: ArrayLike | None = None
+) -> Array:
+    """Wind (..., 3) at points ``pos`` (..., 3) for the given blower speeds and gusts (numpy)."""
+    pos = np.asarray(pos, dtype=float)
+    w = np.broadcast_to(np.asarray(config.constant, dtype=float), pos.shape).copy()
+    if gust is not None:
+        w += np.asarray(gust, dtype=float)
+    B = blower_array(config.blowers)
+    flat = pos.reshape(-1, 3)
+    wf = w.reshape(-1, 3)
+    speed = np.asarray(blower_speed, dtype=float).reshape(-1)
+    for k in range(B.shape[0]):
+        for i in range(flat.shape[0]):
+            wf[i] += speed[k] * blower_profile(flat[i, 0], flat[i, 1], flat[i, 2], B, k) * B[k, 6:9]
+    return wf.reshape(pos.shape)
+
+
+class WindState:
+    """The time-varying part of the wind (gusts per body, blower speeds), seeded and held."""
+
+    def __init__(self, config: WindConfig, n_bodies: int, seed: int = 0) -> None:
+        self.config = config
+        self.n_bodies = n_bodies
+        self.blowers = blower_array(config.blowers)
+        self._seed = seed
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self._seed = seed
+        c = self.config
+        self.rng = np.random.default_rng(self._seed)
+        self.sigma = c.gust_intensity * np.array([1.0, 1.0, c.gust_vertical_ratio])
+        self.gust = self.rng.standard_normal((self.n_bodies, 3)) * self.sigma
+        nb = len(c.blowers)
+        self.u = self.rng.standard_normal(nb)
+        self.speed = np.zeros(nb)
+        self._update_speed()
+
+    def _update_speed(self) -> None:
+        for k, b in enumerate(self.config.blowers):
+            phi = 0.5 * (1.0 + math.erf(self.u[k] / math.sqrt(2.0)))
+            self.speed[k] = b.speed_min + (b.speed_max - b.speed_min) * phi
+
+    def advance(self, dt: float) -> None:
+        """Advance gusts and blower speeds by dt (exact Gauss–Markov discretisation)."""
+        c = self.config
+        if c.gust_intensity > 0.0:
+            tau = c.gust_length_scale / max(c.gust_reference_speed, 1e-6)
+            a = math.exp(-dt / tau)
+            self.gust *= a
+            self.gust += self.rng.standard_normal(self.gust.shape) * (
+                self.sigma * math.sqrt(1.0 - a * a)
+            )
+        if self.u.size:
+            taus = np.array([b.fluctuation_time for b in c.blowers])
+            a = np.exp(-dt / taus)
+            self.u = a * self.u + np.sqrt(1.0 - a * a) * self.rng.standard_normal(self.u.size)
+            self._update_speed()

@@ -1,0 +1,393 @@
+"""The physics world: n quadcopters, their cables and payloads, floor, obstacles and wind.
+
+Equations (2), (4) and (28) of the paper with a tension-only spring–damper cable, first-order motor
+lag, quadratic drag in the wind and inelastic floor contact; see :mod:`._kernel` for the step.
+Several teams share one world through ``TeamParams.payload_of`` (drones of different teams never
+interact: cables only reach their own payload and drone–drone collisions are checked only inside a
+team). Deterministic for a seed; fixed dt; no clocks, no I/O.
+
+Usage::
+
+    w = World(paper_team(), env, WindConfig(), dt=0.001, seed=0)
+    w.reset(drone_pos)                     # drones and payloads resting on the floor
+    w.step(thrust (n,), torque (n, 3), steps=5)
+    w.drone_pos, w.tension, w.true_force_disturbance(), w.pop_events()
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from groundstation.core import frames
+from groundstation.core.geometry import Clearances, Environment, clearances
+from groundstation.core.physics import _kernel as K
+from groundstation.core.physics.wind import WindConfig, WindState
+from groundstation.core.vehicle import TeamParams
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    friction: float = 0.8
+    """Coulomb friction coefficient with the floor."""
+    crash_speed: float = 2.0
+    """A floor impact faster than this (m/s, vertical) is a collision event (a crash)."""
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """A body started touching an obstacle. Any collision is a mission failure."""
+
+    t: float
+    body: str
+    """"drone", "payload" or "cable"."""
+    index: int
+    """Drone index (drones and cables) or payload index."""
+    obstacle: str
+    """A box name, "ceiling", "floor" (a crash: impact faster than crash_speed) or "drone"."""
+    position: tuple[float, float, float]
+    """The body's position (a cable's: its drone's)."""
+    depth: float
+    """Signed clearance at detection (< 0); −impact speed for floor crashes; 0 for cables."""
+    other: int = -1
+    """The other drone (obstacle "drone") or the cable's payload."""
+
+
+@dataclass(frozen=True)
+class SlackEvent:
+    """A cable went slack while its drone and payload were both airborne."""
+
+    t: float
+    drone: int
+    payload: int
+    position: tuple[float, float, float]
+
+
+def _team_pairs(payload_of: NDArray[np.int64]) -> NDArray[np.int64]:
+    pairs = [
+        (a, b)
+        for a in range(len(payload_of))
+        for b in range(a + 1, len(payload_of))
+        if payload_of[a] == payload_of[b]
+    ]
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
+class World:
+    """A vectorised world of quadcopters carrying cable-suspended point-mass payloads."""
+
+    def __init__(
+        self,
+        team: TeamParams,
+        env: Environment | None = None,
+        wind: WindConfig | None = None,
+        dt: float = 0.001,
+        seed: int = 0,
+        contact: ContactConfig | None = None,
+        event_capacity: int = 1024,
+    ) -> None:
+        self.team = team
+        self.env = env or Environment()
+        self.wind_config = wind or WindConfig()
+        self.contact = contact or ContactConfig()
+        self.dt = float(dt)
+        self.seed = int(seed)
+        n, p = team.n, team.n_payloads
+        self.n, self.n_payloads = n, p
+        P = np.zeros((n, K.NP))
+        P[:, K.P_M] = team.mass
+        P[:, K.P_J : K.P_J + 3] = team.inertia
+        P[:, K.P_R] = team.radius
+        P[:, K.P_H] = team.height
+        P[:, K.P_FMAX] = team.f_max
+        P[:, K.P_TMAX : K.P_TMAX + 3] = team.tau_max
+        P[:, K.P_ALPHA] = 1.0 - np.exp(-self.dt / np.maximum(team.motor_tau, 1e-9))
+        P[:, K.P_CDA] = team.drag_area
+        P[:, K.P_LEN] = team.cable_length
+        self._P = P
+        Q = np.zeros((p, K.NQ))
+        Q[:, K.Q_M] = team.payload_mass
+        Q[:, K.Q_CDA] = team.payload_drag_area
+        Q[:, K.Q_R] = team.payload_radius
+        self._Q = Q
+        self._pof = np.ascontiguousarray(team.payload_of, dtype=np.int64)
+        self._pairs = _team_pairs(self._pof)
+        lo, hi = self.env.box_arrays()
+        self._box_lo, self._box_hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
+        self._obstacles = (*(b.name for b in self.env.boxes), "ceiling", "floor", "drone")
+        S = np.zeros(K.NS)
+        S[K.S_DT] = self.dt
+        S[K.S_G] = frames.GRAVITY
+        S[K.S_RHO] = team.air_density
+        S[K.S_K] = team.cable.stiffness
+        S[K.S_C] = team.cable.damping
+        S[K.S_FLOOR] = self.env.floor_z
+        S[K.S_CEIL] = np.inf if self.env.ceiling_z is None else self.env.ceiling_z
+        S[K.S_MU] = self.contact.friction
+        S[K.S_CRASH] = self.contact.crash_speed
+        self._S = S
+        self._wind = WindState(self.wind_config, n + p, seed=self.seed)
+        self._wconst = np.asarray(self.wind_config.constant, dtype=float)
+        self._gust_steps = max(1, round(1.0 / (self.wind_config.update_hz * self.dt)))
+        self._ev_f = np.zeros((event_capacity, 5))
+        self._ev_i = np.zeros((event_capacity, 4), dtype=np.int64)
+        self._ev_n = np.zeros(2, dtype=np.int64)
+        self._cmd = np.zeros((n, 4))
+        self.reset(np.zeros((n, 2)))
+
+    # --- setup ------------------------------------------------------------------------------
+
+    def reset(
+        self,
+        drone_pos: ArrayLike,
+        yaw: ArrayLike | None = None,
+        payload_pos: ArrayLike | None = None,
+        drone_vel: ArrayLike | None = None,
+        payload_vel: ArrayLike | None = None,
+        fixed: ArrayLike | None = None,
+        seed: int | None = None,
+    ) -> None:
+        """Place the bodies and clear time, events, motors and wind.
+
+        ``drone_pos`` is (n, 3), or (n, 2) for drones resting on the floor. ``payload_pos`` (p, 3)
+        defaults to resting on the floor under the mean of its drones. ``fixed`` (n,) bool holds
+        drones in place (an anchor: no integration, zero velocity; their cables still pull).
+        Thrust starts at zero.
+        """
+        n, p = self.n, self.n_payloads
+        dp = np.asarray(drone_pos, dtype=float).reshape(n, -1)
+        X = np.zeros((n, K.NX))
+        X[:, 0:2] = dp[:, 0:2]
+        floor = self.env.floor_z
+        X[:, 2] = dp[:, 2] if dp.shape[1] == 3 else floor + 0.5 * self.team.height
+        yaw = np.zeros(n) if yaw is None else np.broadcast_to(np.asarray(yaw, float), (n,))
+        X[:, K.X_QUAT] = np.cos(0.5 * yaw)
+        X[:, K.X_QUAT + 3] = np.sin(0.5 * yaw)
+        if drone_vel is not None:
+            X[:, 3:6] = np.asarray(drone_vel, dtype=float).reshape(n, 3)
+        X[:, K.X_CONTACT] = X[:, 2] <= floor + 0.5 * self.team.height + 1e-9
+        Y = np.zeros((p, K.NY))
+        if payload_pos is None:
+            for j in range(p):
+                sel = self._pof == j
+                Y[j, 0:2] = X[sel, 0:2].mean(axis=0) if sel.any() else 0.0
+            Y[:, 2] = floor + self.team.payload_radius
+        else:
+            Y[:, 0:3] = np.asarray(payload_pos, dtype=float).reshape(p, 3)
+        if payload_vel is not None:
+            Y[:, 3:6] = np.asarray(payload_vel, dtype=float).reshape(p, 3)
+        Y[:, K.Y_CONTACT] = Y[:, 2] <= floor + self.team.payload_radius + 1e-9
+        self._X, self._Y = X, Y
+        self._P[:, K.P_FIXED] = 0.0 if fixed is None else np.asarray(fixed, dtype=bool)
+        self._S[K.S_T] = 0.0
+        self._tension = np.zeros(n)
+        self._taut = np.zeros(n, dtype=np.bool_)
+        self._dforce = np.zeros((n, 3))
+        self._wind_out = np.zeros((n + p, 3))
+        nb = len(self.env.boxes)
+        self._coll = np.zeros((2 * n + p, nb + 3), dtype=np.int8)
+        self._pair_coll = np.zeros(self._pairs.shape[0], dtype=np.int8)
+        self._coll[:n, nb + 1] = X[:, K.X_CONTACT]
+        self._coll[n : n + p, nb + 1] = Y[:, K.Y_CONTACT]
+        self._ev_n[:] = 0
+        self._events_read = 0
+        self.collisions: list[CollisionEvent] = []
+        self.slack_events: list[SlackEvent] = []
+        self._cmd[:] = 0.0
+        self._wind.reset(self.seed if seed is None else seed)
+        self._to_gust = self._gust_steps
+        # initialise tensions, taut flags and the disturbance read-out without moving anything
+        self._refresh_cables()
+
+    def set_fixed(self, fixed: ArrayLike) -> None:
+        """Hold (True) or release drones (an anchor option for tests and ground rigs)."""
+        self._P[:, K.P_FIXED] = np.asarray(fixed, dtype=bool)
+
+    def _refresh_cables(self) -> None:
+        d = self._Y[self._pof, 0:3] - self._X[:, 0:3]
+        dist = np.linalg.norm(d, axis=1)
+        ext = dist - self.team.cable_length
+        self._taut = ext > 0
+        self._tension = np.where(self._taut, self.team.cable.stiffness * np.maximum(ext, 0), 0.0)
+
+    # --- stepping ---------------------------------------------------------------------------
+
+    def step(self, thrust_cmd: ArrayLike, torque_cmd: ArrayLike, steps: int = 1) -> None:
+        """Advance ``steps`` physics steps of dt with the commands held (zero-order hold)."""
+        cmd = self._cmd
+        cmd[:, 0] = thrust_cmd
+        cmd[:, 1:4] = torque_cmd
+        left = int(steps)
+        while left > 0:
+            chunk = min(left, self._to_gust)
+            K.run_steps(
+                self._X, self._P, self._pof, self._Y, self._Q, cmd, self._S,
+                self._box_lo, self._box_hi, self._wconst, self._wind.gust, self._wind.blowers,
+                self._wind.speed, self._pairs, self._tension, self._taut, self._dforce,
+                self._wind_out, self._coll, self._pair_coll, self._ev_f, self._ev_i, self._ev_n,
+                chunk,
+            )  # fmt: skip
+            left -= chunk
+            self._to_gust -= chunk
+            if self._to_gust <= 0:
+                self._wind.advance(self._gust_steps * self.dt)
+                self._to_gust = self._gust_steps
+        if self._ev_n[0] > self._events_read:
+            self._collect_events()
+
+    def _collect_events(self) -> None:
+        for m in range(self._events_read, int(self._ev_n[0])):
+            t, x, y, z, depth = self._ev_f[m]
+            kind, idx, obs, other = (int(v) for v in self._ev_i[m])
+            pos = (float(x), float(y), float(z))
+            if kind == K.EV_SLACK:
+                self.slack_events.append(SlackEvent(float(t), idx, other, pos))
+            else:
+                body = ("drone", "payload", "cable")[kind]
+                self.collisions.append(
+                    CollisionEvent(float(t), body, idx, self._obstacles[obs], pos, float(depth), other)
+                )
+        # recycle the buffer
+        self._ev_n[0] = 0
+        self._events_read = 0
+
+    @property
+    def events_dropped(self) -> int:
+        """Events lost because the buffer overflowed within one ``step`` call."""
+        return int(self._ev_n[1])
+
+    def pop_events(self) -> tuple[list[CollisionEvent], list[SlackEvent]]:
+        """Collision and slack events since the last pop (and forget them)."""
+        c, s = self.collisions, self.slack_events
+        self.collisions, self.slack_events = [], []
+        return c, s
+
+    # --- read-outs (copies) -----------------------------------------------------------------
+
+    @property
+    def t(self) -> float:
+        return float(self._S[K.S_T])
+
+    @property
+    def drone_pos(self) -> Array:
+        return self._X[:, 0:3].copy()
+
+    @property
+    def drone_vel(self) -> Array:
+        return self._X[:, 3:6].copy()
+
+    @property
+    def drone_quat(self) -> Array:
+        """(n, 4) body → world, w first."""
+        return self._X[:, 6:10].copy()
+
+    @property
+    def drone_euler(self) -> Array:
+        return frames.quat_to_euler(self._X[:, 6:10])
+
+    @property
+    def drone_omega(self) -> Array:
+        """(n, 3) body rates, rad/s."""
+        return self._X[:, 10:13].copy()
+
+    @property
+    def drone_acc(self) -> Array:
+        """(n, 3) world kinematic acceleration over the last step (contact included)."""
+        return self._X[:, K.X_ACC : K.X_ACC + 3].copy()
+
+    @property
+    def thrust(self) -> Array:
+        """(n,) actual (lagged, clipped) collective thrust, N."""
+        return self._X[:, K.X_F].copy()
+
+    @property
+    def torque(self) -> Array:
+        """(n, 3) actual (lagged, clipped) body torque, N·m."""
+        return self._X[:, K.X_TAU : K.X_TAU + 3].copy()
+
+    @property
+    def drone_contact(self) -> NDArray[np.bool_]:
+        return self._X[:, K.X_CONTACT] != 0.0
+
+    @property
+    def payload_pos(self) -> Array:
+        return self._Y[:, 0:3].copy()
+
+    @property
+    def payload_vel(self) -> Array:
+        return self._Y[:, 3:6].copy()
+
+    @property
+    def payload_acc(self) -> Array:
+        return self._Y[:, 6:9].copy()
+
+    @property
+    def payload_contact(self) -> NDArray[np.bool_]:
+        return self._Y[:, K.Y_CONTACT] != 0.0
+
+    @property
+    def tension(self) -> Array:
+        """(n,) cable tensions, N (≥ 0)."""
+        return self._tension.copy()
+
+    @property
+    def taut(self) -> NDArray[np.bool_]:
+        return self._taut.copy()
+
+    @property
+    def wind_drones(self) -> Array:
+        """(n, 3) wind at each drone during the last step."""
+        return self._wind_out[: self.n].copy()
+
+    @property
+    def wind_payloads(self) -> Array:
+        return self._wind_out[self.n :].copy()
+
+    @property
+    def blower_speed(self) -> Array:
+        return self._wind.speed.copy()
+
+    def cable_directions(self) -> Array:
+        """(n, 3) unit q_i from drone i to its payload (eq. 1)."""
+        d = self._Y[self._pof, 0:3] - self._X[:, 0:3]
+        return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+
+    def true_force_disturbance(self) -> Array:
+        """(n, 3) total force on each drone except its thrust, over the last step (eq. 11):
+        −m g e3 + T q + drag/wind (+ the floor's reaction while on the ground)."""
+        return self._dforce.copy()
+
+    def energy(self) -> float:
+        """Kinetic (translational + rotational) + gravitational + cable spring energy, J."""
+        tm = self.team
+        g = frames.GRAVITY
+        X, Y = self._X, self._Y
+        ke = 0.5 * np.sum(tm.mass * np.sum(X[:, 3:6] ** 2, axis=1))
+        ke += 0.5 * np.sum(tm.inertia * X[:, 10:13] ** 2)
+        ke += 0.5 * np.sum(tm.payload_mass * np.sum(Y[:, 3:6] ** 2, axis=1))
+        pe = g * (np.sum(tm.mass * X[:, 2]) + np.sum(tm.payload_mass * Y[:, 2]))
+        d = np.linalg.norm(Y[self._pof, 0:3] - X[:, 0:3], axis=1)
+        ext = np.maximum(d - tm.cable_length, 0.0)
+        return float(ke + pe + 0.5 * tm.cable.stiffness * np.sum(ext**2))
+
+    def clearances(self, drone_tilt: bool = False) -> Clearances:
+        """Signed clearances of the current state (see :func:`geometry.clearances`)."""
+        tilt = None
+        if drone_tilt:
+            R = frames.quat_to_rot(self._X[:, 6:10])
+            tilt = np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
+        return clearances(
+            self.env,
+            self._X[:, 0:3],
+            self.team.radius,
+            self.team.height,
+            self._Y[:, 0:3],
+            self.team.payload_radius,
+            cables=self._Y[self._pof, 0:3],
+            team=self._pof,
+            drone_tilt=tilt,
+        )
