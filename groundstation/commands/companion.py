@@ -1,0 +1,105 @@
+"""``groundstation companion --id N --fc udpout:HOST:PORT [--bus ZENOH-CONFIG] [--team NAME]``."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+
+
+def _fc_endpoint(text: str) -> tuple[str, int]:
+    """``udpout:HOST:PORT`` (also ``udpout://HOST:PORT`` or ``HOST:PORT``) → (host, port)."""
+    t = text
+    for prefix in ("udpout://", "udpout:", "udp://"):
+        if t.startswith(prefix):
+            t = t[len(prefix) :]
+            break
+    host, sep, port = t.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise argparse.ArgumentTypeError(f"expected udpout:HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--id", type=int, required=True, help="drone id = MAVLink system id")
+    parser.add_argument(
+        "--fc",
+        type=_fc_endpoint,
+        default=None,
+        help="flight controller link, udpout:HOST:PORT (default udpout:127.0.0.1:14551+10(id-1))",
+    )
+    parser.add_argument("--bus", default=None, help="Zenoh JSON5 config file (router, TLS, ...)")
+    parser.add_argument(
+        "--bus-connect",
+        action="append",
+        default=None,
+        help="Zenoh endpoint to connect to (default tcp/127.0.0.1:7447); repeatable",
+    )
+    parser.add_argument("--bus-listen", action="append", default=None, help="endpoint to listen on")
+    parser.add_argument("--team", default="team1", help="team name in the bus keys")
+    parser.add_argument("--mission", default=None, help="mission file (vehicle parameters)")
+    parser.add_argument("--stale-after", type=float, default=0.5, help="s without setpoints → hold")
+    parser.add_argument("--land-after", type=float, default=5.0, help="s of hold → land")
+    parser.add_argument("--ext-nav", choices=("vision", "mocap"), default="vision")
+    parser.add_argument("--state-rate", type=float, default=400.0, help="Hz asked of the FC")
+    parser.add_argument("-v", "--verbose", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    from groundstation.bus.session import DEFAULT_ENDPOINT, BusConfig
+    from groundstation.companion.process import Companion, CompanionConfig
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
+    host, port = args.fc or ("127.0.0.1", 14551 + 10 * (args.id - 1))
+    if args.bus:
+        bus = BusConfig(
+            config_file=args.bus,
+            connect=args.bus_connect or (),
+            listen=args.bus_listen or (),
+        )
+    else:
+        bus = BusConfig(
+            connect=args.bus_connect or [DEFAULT_ENDPOINT], listen=args.bus_listen or ()
+        )
+    cfg = CompanionConfig(
+        drone_id=args.id,
+        fc_host=host,
+        fc_port=port,
+        team=args.team,
+        bus=bus,
+        stale_after=args.stale_after,
+        land_after=args.land_after,
+        ext_nav=args.ext_nav,
+        state_rate_hz=args.state_rate,
+    )
+    if args.mission:
+        cfg.drone = _drone_from_mission(args.mission, args.id) or cfg.drone
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError):
+                loop.add_signal_handler(sig, stop.set)
+        await Companion(cfg).run(stop)
+
+    asyncio.run(main())
+    return 0
+
+
+def _drone_from_mission(path: str, drone_id: int):  # pragma: no cover - depends on mission schema
+    """The drone's parameters from the mission file, if the schema carries them."""
+    try:
+        from groundstation.mission import load_mission
+
+        mission = load_mission(path)
+        team = getattr(mission, "team", None)
+        drones = getattr(team, "drones", None)
+        if drones and len(drones) >= drone_id:
+            to_params = getattr(drones[drone_id - 1], "to_params", None)
+            return to_params() if to_params else None
+    except Exception as exc:  # fall back to defaults, say so
+        logging.getLogger("groundstation.companion").warning("mission not used: %s", exc)
+    return None

@@ -1,0 +1,507 @@
+"""The companion process's I/O shell: Zenoh bus ↔ pure core ↔ MAVLink (UDP) flight controller.
+
+Threads: the asyncio loop owns the bus (Zenoh callbacks are bridged in with
+``call_soon_threadsafe``) and the MAVLink receive path (a DatagramProtocol feeding pymavlink's
+parser, filtered by source system); one real-time thread runs the 400 Hz force loop on absolute
+deadlines (:func:`groundstation.companion.scheduler.run_loop`; asyncio's timers round to 1 ms) and
+sends SET_ATTITUDE_TARGET on the same UDP socket. Shared state is a few references swapped
+atomically plus one lock around the supervisor and the MAVLink encoder.
+
+Commands (arm, disarm, mode, take-off, land) are relayed by the companion from the bus to its flight
+controller as COMMAND_LONG, and answered on the bus with the flight controller's COMMAND_ACK.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import socket
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from groundstation.bus import codec as c
+from groundstation.bus import keys
+from groundstation.bus.filter import SequenceFilter
+from groundstation.bus.session import AsyncBus, BusConfig, member_config
+from groundstation.companion.control import (
+    TYPE_MASK_IGNORE_RATES,
+    FcState,
+    ForceLoop,
+    acc_from_highres_imu,
+    attitude_from_mavlink,
+    pos_vel_from_local_ned,
+)
+from groundstation.companion.scheduler import Decimator, PeriodStats, run_loop
+from groundstation.companion.supervisor import SetpointSupervisor
+from groundstation.core.control.gains import PaperGains
+from groundstation.core.frames import enu_to_ned, euler_enu_to_ned, quat_to_euler
+from groundstation.core.vehicle import DroneParams
+
+log = logging.getLogger("groundstation.companion")
+
+MODE_GUIDED = 4
+MODE_LAND = 9
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_DENIED = 2
+MAV_RESULT_FAILED = 4
+
+
+@dataclass
+class CompanionConfig:
+    drone_id: int
+    fc_host: str = "127.0.0.1"
+    fc_port: int = 14551
+    team: str = "team1"
+    bus: BusConfig = field(default_factory=member_config)
+    drone: DroneParams = field(default_factory=DroneParams)
+    gains: PaperGains = field(default_factory=PaperGains)
+    stale_after: float = 0.5
+    land_after: float = 5.0
+    pose_rate_hz: float = 50.0
+    telemetry_rate_hz: float = 20.0
+    state_rate_hz: float = 400.0
+    """Rate asked of the flight controller for LOCAL_POSITION_NED, ATTITUDE and HIGHRES_IMU."""
+    fc_timeout: float = 1.0
+    ext_nav: str = "vision"
+    """'vision' (VISION_POSITION_ESTIMATE) or 'mocap' (ATT_POS_MOCAP)."""
+    mav_sysid: int = 255
+    mav_compid: int = 191
+    """We speak as the GCS system id (SYSID_MYGCS) from the onboard-computer component."""
+    spin: float = 0.0002
+
+
+@dataclass
+class Counters:
+    fc_rx: int = 0
+    fc_wrong_sys: int = 0
+    fc_bad: int = 0
+    fc_restarts: int = 0
+    targets_sent: int = 0
+    poses_forwarded: int = 0
+    latency: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
+    """State arrival → SET_ATTITUDE_TARGET sent, s."""
+
+
+class _FcProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: Companion) -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.owner._on_fc_datagram(data)
+
+    def error_received(self, exc: Exception) -> None:
+        """ICMP port unreachable while the flight controller is down: the link timer reports it."""
+
+
+class Companion:
+    """One drone's companion. ``await run(stop)``; everything else is internal."""
+
+    def __init__(self, cfg: CompanionConfig) -> None:
+        self.cfg = cfg
+        self.id = cfg.drone_id
+        self.counters = Counters()
+        self.supervisor = SetpointSupervisor(cfg.stale_after, cfg.land_after)
+        self.force = ForceLoop(cfg.drone, cfg.gains)
+        self.loop_stats = PeriodStats(1.0 / cfg.gains.force_rate_hz)
+        self.pose_decimator = Decimator(cfg.pose_rate_hz)
+        self.sp_filter = SequenceFilter(max_age=cfg.stale_after)
+        self.pose_filter = SequenceFilter(max_age=0.3)
+        self.cmd_filter = SequenceFilter(max_age=2.0)
+        self._lock = threading.Lock()
+        self._mav = mavlink.MAVLink(None, cfg.mav_sysid, cfg.mav_compid)
+        self._mav.robust_parsing = True
+        self._parser = mavlink.MAVLink(None, cfg.mav_sysid, cfg.mav_compid)
+        self._parser.robust_parsing = True
+        self._sock: socket.socket | None = None
+        self._stampers = {k: c.Stamper(self.id) for k in keys.Kind}
+        self.state: FcState | None = None
+        self._att = (np.zeros(3), np.zeros(3))
+        self._acc = np.zeros(3)
+        self.fc_last_rx: float | None = None
+        self.fc_link_up = False
+        self.fc_time_boot = -1.0
+        self.custom_mode = -1
+        self.armed = False
+        self.battery_v = -1.0
+        self.battery_pct = -1
+        self.controlling = False
+        self._pending: dict[int, tuple[int, c.CommandCode]] = {}
+        self._last_target: Any = None
+        self._last_state_used: FcState | None = None
+        self._sup_state = self.supervisor.state
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.bus: AsyncBus | None = None
+        self.sched = None
+
+    # --- outgoing ---------------------------------------------------------------------------
+
+    def _send_mav(self, msg: Any) -> None:
+        sock = self._sock
+        if sock is None:
+            return
+        with self._lock:
+            data = msg.pack(self._mav)
+        with contextlib.suppress(OSError):
+            sock.send(data)
+
+    def _publish(self, kind: keys.Kind, body: c.Body) -> None:
+        if self.bus is None:
+            return
+        try:
+            data = self._stampers[kind].encode(body)
+        except c.CodecError as exc:
+            log.warning("not published (%s): %s", kind, exc)
+            return
+        self.bus.publish(keys.drone_key(self.cfg.team, self.id, kind), data)
+
+    def event(self, code: c.EventCode, text: str = "", severity: int = 6) -> None:
+        log.info("event %s %s", code.name, text)
+        self._publish(keys.Kind.EVENT, c.Event(severity, code, text))
+
+    def _command_long(self, command: int, *params: float) -> None:
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        self._send_mav(self._mav.command_long_encode(self.id, 1, command, 0, *p))
+
+    def _set_mode(self, mode: int) -> None:
+        self._command_long(mavlink.MAV_CMD_DO_SET_MODE, 1.0, float(mode))
+
+    def _request_streams(self) -> None:
+        us = int(1e6 / self.cfg.state_rate_hz)
+        for msg_id, interval in (
+            (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, us),
+            (mavlink.MAVLINK_MSG_ID_ATTITUDE, us),
+            (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, us),
+            (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 500_000),
+            (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1_000_000),
+        ):
+            self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), float(interval))
+
+    def _heartbeat(self) -> None:
+        self._send_mav(
+            self._mav.heartbeat_encode(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            )
+        )
+
+    # --- flight-controller input ------------------------------------------------------------
+
+    def _on_fc_datagram(self, data: bytes) -> None:
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some corrupt frames even when robust
+            self.counters.fc_bad += 1
+            return
+        now = time.monotonic()
+        for m in msgs:
+            t = m.get_type()
+            if t == "BAD_DATA":
+                self.counters.fc_bad += 1
+                continue
+            if m.get_srcSystem() != self.id:
+                self.counters.fc_wrong_sys += 1
+                continue
+            self.counters.fc_rx += 1
+            self.fc_last_rx = now
+            if not self.fc_link_up:
+                self.fc_link_up = True
+                self.event(c.EventCode.FC_LINK_UP, f"flight controller {self.id} link up")
+                self._request_streams()
+            handler = getattr(self, f"_fc_{t}", None)
+            if handler is not None:
+                handler(m, now)
+
+    def _fc_HEARTBEAT(self, m: Any, now: float) -> None:
+        if m.get_srcComponent() != 1:
+            return
+        armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        if m.custom_mode != self.custom_mode:
+            old, self.custom_mode = self.custom_mode, m.custom_mode
+            self.event(c.EventCode.MODE_CHANGED, f"mode {old} -> {m.custom_mode}")
+            if self.controlling and m.custom_mode != MODE_GUIDED:
+                self._stop_control("flight controller left GUIDED")
+        if armed != self.armed:
+            self.armed = armed
+            self.event(c.EventCode.ARMED_CHANGED, "armed" if armed else "disarmed")
+            if not armed and self.controlling:
+                self._stop_control("disarmed")
+
+    def _fc_ATTITUDE(self, m: Any, now: float) -> None:
+        self._att = attitude_from_mavlink(
+            m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed
+        )
+
+    def _fc_HIGHRES_IMU(self, m: Any, now: float) -> None:
+        self._acc = acc_from_highres_imu(m.xacc, m.yacc, m.zacc, self._att[0])
+
+    def _fc_LOCAL_POSITION_NED(self, m: Any, now: float) -> None:
+        t_fc = m.time_boot_ms / 1000.0
+        if t_fc + 1.0 < self.fc_time_boot:
+            self.counters.fc_restarts += 1
+            self.event(c.EventCode.FC_LINK_UP, "flight controller restarted", 4)
+            self._stop_control("flight controller restarted")
+            self._request_streams()
+        self.fc_time_boot = t_fc
+        pos, vel = pos_vel_from_local_ned(m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        euler, omega = self._att
+        self.state = FcState(pos, vel, euler, omega, self._acc, t_fc, now)
+
+    def _fc_SYS_STATUS(self, m: Any, now: float) -> None:
+        if m.voltage_battery != 65535:
+            self.battery_v = m.voltage_battery / 1000.0
+        self.battery_pct = int(m.battery_remaining)
+
+    def _fc_BATTERY_STATUS(self, m: Any, now: float) -> None:
+        self.battery_pct = int(m.battery_remaining)
+
+    def _fc_STATUSTEXT(self, m: Any, now: float) -> None:
+        text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
+        self._publish(
+            keys.Kind.EVENT,
+            c.Event(
+                min(int(m.severity), 7),
+                c.EventCode.STATUSTEXT,
+                text.rstrip("\0"),
+                c.EventSource.FLIGHT_CONTROLLER,
+            ),
+        )
+
+    def _fc_COMMAND_ACK(self, m: Any, now: float) -> None:
+        pending = self._pending.pop(m.command, None)
+        if pending is not None:
+            seq, code = pending
+            self._publish(keys.Kind.ACK, c.Ack(seq, code, int(m.result)))
+
+    # --- bus input ----------------------------------------------------------------------------
+
+    def _on_setpoint(self, key: str, data: bytes) -> None:
+        got = self.sp_filter.feed(data, c.Setpoint)
+        if got is None:
+            return
+        with self._lock:
+            self.supervisor.offer(got[1], time.monotonic())  # type: ignore[arg-type]
+
+    def _on_pose(self, key: str, data: bytes) -> None:
+        got = self.pose_filter.feed(data, c.Pose)
+        if got is None or not self.pose_decimator.offer(time.monotonic()):
+            return
+        h, pose = got
+        assert isinstance(pose, c.Pose)
+        p = enu_to_ned(pose.pos)
+        eta_ned = euler_enu_to_ned(quat_to_euler(pose.quat))
+        usec = h.stamp_ns // 1000
+        if self.cfg.ext_nav == "mocap":
+            from groundstation.core.frames import euler_to_quat
+
+            q = euler_to_quat(eta_ned)
+            msg = self._mav.att_pos_mocap_encode(usec, [float(v) for v in q], *map(float, p))
+        else:
+            msg = self._mav.vision_position_estimate_encode(
+                usec, *map(float, p), *map(float, eta_ned)
+            )
+        self._send_mav(msg)
+        self.counters.poses_forwarded += 1
+
+    def _on_command(self, key: str, data: bytes) -> None:
+        got = self.cmd_filter.feed(data, c.Command)
+        if got is None:
+            return
+        h, cmd = got
+        assert isinstance(cmd, c.Command)
+        code = cmd.code
+        relay = {
+            c.CommandCode.ARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
+            c.CommandCode.DISARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,)),
+            c.CommandCode.SET_MODE: (mavlink.MAV_CMD_DO_SET_MODE, (1.0, cmd.p1)),
+            c.CommandCode.TAKEOFF: (mavlink.MAV_CMD_NAV_TAKEOFF, (0.0,) * 6 + (cmd.p1,)),
+            c.CommandCode.LAND: (mavlink.MAV_CMD_DO_SET_MODE, (1.0, float(MODE_LAND))),
+        }
+        if code in relay:
+            mav_cmd, params = relay[code]
+            if code is c.CommandCode.LAND:
+                self._stop_control("land commanded", send_hold=False)
+            self._pending[mav_cmd] = (h.seq, code)
+            self._command_long(mav_cmd, *params)
+            return
+        result = MAV_RESULT_ACCEPTED
+        if code is c.CommandCode.START_CONTROL:
+            result = self._start_control()
+        elif code is c.CommandCode.STOP_CONTROL:
+            self._stop_control("stop commanded")
+        elif code is c.CommandCode.HOLD:
+            with self._lock:
+                self.supervisor.hold(time.monotonic())
+        self._publish(keys.Kind.ACK, c.Ack(h.seq, code, result))
+
+    # --- control ------------------------------------------------------------------------------
+
+    def _start_control(self) -> int:
+        st = self.state
+        if st is None or not self.fc_link_up:
+            self.event(c.EventCode.STATUSTEXT, "start control refused: no state", 4)
+            return MAV_RESULT_DENIED
+        with self._lock:
+            self.supervisor.reset()
+            self.force.reset(st)
+            self._sup_state = self.supervisor.state
+        self.controlling = True
+        return MAV_RESULT_ACCEPTED
+
+    def _stop_control(self, why: str, send_hold: bool = True) -> None:
+        if not self.controlling:
+            return
+        self.controlling = False
+        self.event(c.EventCode.STATUSTEXT, f"control stopped: {why}", 4)
+        st = self.state
+        if send_hold and st is not None and self.fc_link_up:
+            p = enu_to_ned(st.pos)
+            mask = 0b0000_1101_1111_1000  # position only, ignore yaw rate
+            self._send_mav(
+                self._mav.set_position_target_local_ned_encode(
+                    0, self.id, 1, mavlink.MAV_FRAME_LOCAL_NED, mask, *map(float, p),
+                    0, 0, 0, 0, 0, 0, 0, 0,
+                )
+            )  # fmt: skip
+
+    def _control_step(self, now: float, dt: float) -> None:
+        """400 Hz, on the real-time thread."""
+        self.loop_stats.add(now)
+        with self._lock:
+            ref = self.supervisor.reference(now)
+            sup = self.supervisor.state
+        if sup is not self._sup_state:
+            self._sup_state = sup
+            if self._loop is not None:
+                self._loop.call_soon_threadsafe(self._on_supervisor_change, sup)
+        st = self.state
+        if not self.controlling or ref is None or st is None or now - st.t_rx > 0.1:
+            return
+        tgt = self.force.step(st, ref.pos, ref.vel, ref.acc, ref.yaw)
+        self._last_target = tgt
+        msg = self._mav.set_attitude_target_encode(
+            int(st.t_fc * 1000) & 0xFFFFFFFF, self.id, 1, TYPE_MASK_IGNORE_RATES,
+            tgt.q_ned, 0.0, 0.0, 0.0, tgt.thrust_norm,
+        )  # fmt: skip
+        self._send_mav(msg)
+        self.counters.targets_sent += 1
+        if st is not self._last_state_used:
+            self._last_state_used = st
+            self.counters.latency.append(time.monotonic() - st.t_rx)
+
+    def _on_supervisor_change(self, sup: c.SupervisorState) -> None:
+        if sup is c.SupervisorState.HOLD:
+            self.event(c.EventCode.SETPOINT_STALE, "setpoints stale: holding position", 4)
+        elif sup is c.SupervisorState.TRACKING:
+            self.event(c.EventCode.SETPOINT_RESUMED, "setpoints resumed")
+        elif sup is c.SupervisorState.LAND:
+            self.event(c.EventCode.LANDING, "setpoints lost: landing", 3)
+            self._stop_control("landing", send_hold=False)
+            self._set_mode(MODE_LAND)
+
+    # --- periodic -----------------------------------------------------------------------------
+
+    def telemetry(self) -> c.Telemetry:
+        now = time.monotonic()
+        st = self.state
+        z3 = (0.0, 0.0, 0.0)
+        with self._lock:
+            ref = self.supervisor.reference(now)
+            sup = self.supervisor.state
+            sp_age = self.supervisor.age(now)
+        tgt = self._last_target
+        flags = (
+            (c.TEL_ARMED if self.armed else 0)
+            | (c.TEL_FC_LINK if self.fc_link_up else 0)
+            | (c.TEL_STATE_FRESH if st is not None and now - st.t_rx < 0.1 else 0)
+            | (c.TEL_CONTROLLING if self.controlling else 0)
+        )
+        sched = self.sched
+        return c.Telemetry(
+            pos=tuple(map(float, st.pos)) if st else z3,
+            vel=tuple(map(float, st.vel)) if st else z3,
+            euler=tuple(map(float, st.euler)) if st else z3,
+            d_hat=tuple(map(float, self.force.D_hat[0])),
+            ref_pos=ref.pos if ref else z3,
+            thrust=tgt.thrust if tgt else 0.0,
+            thrust_norm=tgt.thrust_norm if tgt else 0.0,
+            loop_hz=self.loop_stats.rate_hz(),
+            loop_err_p99_us=self.loop_stats.err_p99_us(),
+            battery_v=self.battery_v,
+            setpoint_age=sp_age,
+            fc_age=-1.0 if self.fc_last_rx is None else now - self.fc_last_rx,
+            overruns=sched.overruns if sched else 0,
+            custom_mode=max(self.custom_mode, 0),
+            flags=flags,
+            supervisor=sup,
+            battery_pct=max(min(self.battery_pct, 100), -1),
+        )  # type: ignore[arg-type]
+
+    async def _periodic(self, stop: asyncio.Event) -> None:
+        period = 1.0 / self.cfg.telemetry_rate_hz
+        next_hb = 0.0
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 1.0
+                self._heartbeat()
+                if not self.fc_link_up:
+                    self._request_streams()
+            if self.fc_link_up and (
+                self.fc_last_rx is None or now - self.fc_last_rx > self.cfg.fc_timeout
+            ):
+                self.fc_link_up = False
+                self._stop_control("flight-controller link lost", send_hold=False)
+                self.event(c.EventCode.FC_LINK_LOST, f"no data from flight controller {self.id}", 2)
+            self._publish(keys.Kind.TELEMETRY, self.telemetry())
+            self._publish(
+                keys.Kind.OBSERVER,
+                c.Observer(tuple(map(float, self.force.D_hat[0])), w3=self.cfg.gains.W3),  # type: ignore[arg-type]
+            )
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), period)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Run until ``stop`` is set."""
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setblocking(False)
+        sock.bind(
+            ("0.0.0.0" if self.cfg.fc_host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0)
+        )
+        sock.connect((self.cfg.fc_host, self.cfg.fc_port))
+        self._sock = sock
+        transport, _ = await loop.create_datagram_endpoint(lambda: _FcProtocol(self), sock=sock)
+        self.bus = AsyncBus.open(self.cfg.bus)
+        t, i = self.cfg.team, self.id
+        self.bus.subscribe_callback(keys.setpoint_key(t, i), self._on_setpoint)
+        self.bus.subscribe_callback(keys.pose_key(t, i), self._on_pose)
+        self.bus.subscribe_callback(keys.command_key(t, i), self._on_command)
+        self.event(c.EventCode.STARTED, f"companion {i} of team {t} started")
+        rt_stop = threading.Event()
+        holder: dict[str, Any] = {}
+
+        def rt() -> None:
+            holder["sched"] = run_loop(
+                self.cfg.gains.force_rate_hz, self._control_step, rt_stop, spin=self.cfg.spin,
+                on_start=lambda s: setattr(self, "sched", s),
+            )  # fmt: skip
+
+        thread = threading.Thread(target=rt, name=f"force-loop-{i}", daemon=True)
+        thread.start()
+        try:
+            await self._periodic(stop)
+        finally:
+            rt_stop.set()
+            await asyncio.to_thread(thread.join, 2.0)
+            self.event(c.EventCode.STOPPED, f"companion {i} stopped")
+            await asyncio.sleep(0.05)
+            transport.close()
+            self.bus.close()
+            self.bus = None

@@ -1,0 +1,130 @@
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.bus.codec import Setpoint, SetpointFlags, SupervisorState
+from groundstation.companion.control import (
+    FcState,
+    ForceLoop,
+    acc_from_highres_imu,
+    attitude_from_mavlink,
+    attitude_target_quat,
+)
+from groundstation.companion.scheduler import Decimator, PeriodStats, RateScheduler, run_loop
+from groundstation.companion.supervisor import SetpointSupervisor
+from groundstation.core.frames import GRAVITY, euler_ned_to_enu, quat_to_euler
+
+
+def test_supervisor_track_hold_land_and_resume():
+    s = SetpointSupervisor(stale_after=0.5, land_after=2.0)
+    assert s.reference(0.0) is None and s.state is SupervisorState.WAITING
+    s.offer(Setpoint((1.0, 0.0, 1.8), (1.0, 0.0, 0.0), t=0.0), 0.0)
+    r = s.reference(0.05)
+    assert r.pos[0] == pytest.approx(1.05)  # extrapolated with v
+    assert s.reference(1.0).pos[0] == pytest.approx(1.1)  # capped at 0.1 s, then HOLD at 0.5 s
+    assert s.state is SupervisorState.HOLD and s.reference(1.0).vel == (0.0, 0.0, 0.0)
+    s.offer(Setpoint((2.0, 0.0, 1.8), t=1.0), 1.2)
+    assert s.state is SupervisorState.TRACKING
+    s.update(1.8)
+    assert s.state is SupervisorState.HOLD
+    s.update(3.75)
+    assert s.state is SupervisorState.HOLD
+    s.update(3.85)
+    assert s.state is SupervisorState.LAND and s.reference(4.0) is None
+    assert not s.offer(Setpoint((0.0, 0.0, 1.0), t=5.0), 5.0)  # LAND is latched
+    assert [st for _, st in s.transitions][-3:] == [
+        SupervisorState.TRACKING, SupervisorState.HOLD, SupervisorState.LAND
+    ]  # fmt: skip
+
+
+def test_supervisor_refuses_older_mission_time_and_explicit_hold():
+    s = SetpointSupervisor()
+    s.offer(Setpoint((1.0, 0.0, 1.0), t=2.0), 0.0)
+    assert not s.offer(Setpoint((0.0, 0.0, 1.0), t=1.0), 0.01)
+    assert s.reference(0.02).pos[0] == pytest.approx(1.0) and s.refused_older == 1
+    s.offer(Setpoint((3.0, 0.0, 1.0), t=3.0, flags=SetpointFlags.HOLD), 0.03)
+    s.update(100.0)
+    assert s.state is SupervisorState.HOLD and s.reference(100.0).pos[0] == 3.0
+
+
+def test_scheduler_absolute_deadlines_no_drift():
+    # simulated clock: every sleep overshoots by 0.3 ms and every step costs 0.5 ms
+    t = [0.0]
+    sch = RateScheduler(400.0, start=0.0)
+    ticks = []
+    for _ in range(4000):
+        w = sch.wait_time(t[0])
+        if w > 0:
+            t[0] += w + 0.0003
+        sch.tick(t[0])
+        ticks.append(t[0])
+        t[0] += 0.0005
+    # 4000 ticks of 2.5 ms: the end time is exact to the constant lateness, no accumulated drift
+    assert ticks[-1] == pytest.approx(4000 * 0.0025 + 0.0003, abs=1e-9)
+    assert sch.overruns == 0
+
+
+def test_scheduler_overrun_skips_and_keeps_phase():
+    sch = RateScheduler(100.0, start=0.0)
+    sch.tick(0.01)
+    late = sch.tick(0.055)  # due 0.02, 35 ms late
+    assert late == pytest.approx(0.035)
+    assert sch.overruns == 1 and sch.skipped == 3
+    assert sch.next_deadline == pytest.approx(0.06)
+
+
+def test_period_stats():
+    p = PeriodStats(0.0025)
+    for k in range(101):
+        p.add(k * 0.0025 + (0.0001 if k == 50 else 0.0))
+    assert p.rate_hz() == pytest.approx(400.0, rel=1e-3)
+    assert p.err_p99_us() == pytest.approx(100.0, rel=0.05)
+
+
+def test_decimator_at_most_50hz():
+    rng = np.random.default_rng(3)
+    d = Decimator(50.0)
+    times = np.cumsum(rng.uniform(0.004, 0.012, 3000))  # ~125 Hz with jitter
+    passed = [t for t in times if d.offer(float(t))]
+    gaps = np.diff(passed)
+    assert gaps.min() >= 0.018 - 1e-9
+    rate = len(passed) / (passed[-1] - passed[0])
+    assert 40.0 <= rate <= 50.0  # input granularity ~8 ms limits how close to 50 Hz it gets
+
+
+def test_run_loop_real_time_short():
+    import threading
+
+    ticks = []
+    stop = threading.Event()
+
+    def step(now, dt):
+        ticks.append(now)
+        if len(ticks) >= 200:
+            stop.set()
+
+    run_loop(400.0, step, stop)
+    period = np.diff(ticks)
+    assert abs(np.mean(period) - 0.0025) < 0.0002  # no drift on average
+
+
+def test_boundary_conversions():
+    # level, facing north in NED (yaw 0) = facing +y in ENU: yaw +90°
+    eta, omega = attitude_from_mavlink(0.0, 0.0, 0.0, 0.1, 0.2, 0.3)
+    assert eta[2] == pytest.approx(math.pi / 2)
+    assert omega == pytest.approx([0.1, -0.2, -0.3])
+    # at rest the accelerometer reads −g on FRD z: kinematic acceleration zero
+    assert acc_from_highres_imu(0.0, 0.0, -GRAVITY, eta) == pytest.approx([0, 0, 0], abs=1e-12)
+    q = attitude_target_quat(np.array([0.1, -0.2, 0.3]))
+    assert euler_ned_to_enu(quat_to_euler(q)) == pytest.approx([0.1, -0.2, 0.3])
+
+
+def test_force_loop_hover_and_thrust_normalisation():
+    st = FcState(np.array([0, 0, 1.8]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), 0, 0)
+    fl = ForceLoop()
+    tgt = fl.step(st, [0, 0, 1.8], [0, 0, 0], [0, 0, 0], 0.0)
+    assert tgt.thrust == pytest.approx(0.8 * GRAVITY)
+    assert tgt.thrust_norm == pytest.approx(0.8 * GRAVITY / 20.0)
+    tgt = fl.step(st, [1.0, 0, 1.8], [0, 0, 0], [0, 0, 0], 0.0)
+    assert tgt.euler[1] > 0.0  # +x (east) error pitches the thrust towards east
