@@ -2,14 +2,47 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from groundstation.core.geometry import Environment
+    from groundstation.core.physics.wind import WindConfig
+    from groundstation.mission.schema import EnvironmentSpec, WindSpec
 
 
-def environment_from_spec(spec: Any) -> Any:
-    """``EnvironmentSpec`` → :class:`groundstation.core.geometry.Environment`."""
-    raise NotImplementedError("groundstation.core.geometry has not landed yet")
+def environment_from_spec(spec: EnvironmentSpec) -> Environment:
+    """``EnvironmentSpec`` → :class:`groundstation.core.geometry.Environment` (unnamed boxes
+    are called ``box<k>``)."""
+    from groundstation.core.geometry import Box, Environment
+
+    boxes = tuple(Box(b.name or f"box{k}", b.lo, b.hi) for k, b in enumerate(spec.boxes))
+    return Environment(floor_z=spec.floor_z, ceiling_z=spec.ceiling_z, boxes=boxes)
 
 
-def wind_from_spec(spec: Any) -> Any:
-    """``WindSpec`` → :class:`groundstation.core.physics.wind.WindConfig`."""
-    raise NotImplementedError("groundstation.core.physics.wind has not landed yet")
+def wind_from_spec(spec: WindSpec) -> WindConfig:
+    """``WindSpec`` → :class:`groundstation.core.physics.wind.WindConfig` (the seed is
+    ``spec.seed``, for :class:`~groundstation.core.physics.wind.WindState`)."""
+    from groundstation.core.physics.wind import BlowerZone, WindConfig
+
+    g = spec.gusts
+    blowers = tuple(
+        BlowerZone(
+            lo=b.lo,
+            hi=b.hi,
+            direction=b.direction,
+            speed_min=b.speed_min,
+            speed_max=b.speed_max,
+            edge=b.edge,
+            fluctuation_time=b.fluctuation_time,
+        )
+        for b in spec.blowers
+    )
+    return WindConfig(
+        constant=spec.constant,
+        gust_intensity=g.intensity,
+        gust_length_scale=g.length_scale,
+        gust_reference_speed=g.reference_speed,
+        gust_vertical_ratio=g.vertical_ratio,
+        update_hz=spec.update_hz,
+        blowers=blowers,
+    )

@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, create_model, model_validator
 
 from groundstation.core.control.gains import CascadeGains, PaperGains
+from groundstation.core.physics.wind import BlowerZone, WindConfig
 from groundstation.core.vehicle import CableParams, DroneParams, PayloadParams, TeamParams
 from groundstation.mission.errors import MissionError, MissionIssue, format_loc
 
@@ -38,6 +39,8 @@ NonNeg3 = tuple[NonNeg, NonNeg, NonNeg]
 _D = DroneParams()
 _P = PayloadParams()
 _C = CableParams()
+_W = WindConfig()
+_B = BlowerZone(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0))
 
 
 class _Model(BaseModel):
@@ -192,28 +195,31 @@ class EnvironmentSpec(_Model):
 
 
 class GustSpec(_Model):
-    """A uniform gust: the wind gains ``velocity`` from ``start`` for ``duration`` seconds,
-    ramping in and out over ``rise`` seconds."""
+    """Turbulent gusts: a first-order Gauss–Markov (Dryden-like) process per body
+    (:class:`~groundstation.core.physics.wind.WindConfig`)."""
 
-    start: NonNeg
-    duration: Pos
-    velocity: Vec3
-    rise: NonNeg = 0.5
+    intensity: NonNeg = _W.gust_intensity
+    """Horizontal standard deviation σ, m/s (0: no gusts)."""
+    length_scale: Pos = _W.gust_length_scale
+    """Dryden length scale L, m."""
+    reference_speed: Pos = _W.gust_reference_speed
+    """Airspeed V for the time constant τ = L / V, m/s."""
+    vertical_ratio: NonNeg = _W.gust_vertical_ratio
 
 
 class BlowerSpec(_Model):
     """A blower (fan) zone: inside the box ``lo``..``hi`` the air moves along ``direction`` at a
-    speed between ``speed_min`` and ``speed_max`` (varying with period ``period`` s)."""
+    speed wandering over [``speed_min``, ``speed_max``] (correlation time ``fluctuation_time``),
+    fading over ``edge`` m across each face."""
 
     name: str = ""
     lo: Vec3
     hi: Vec3
-    direction: Vec3
-    speed_min: NonNeg
-    speed_max: NonNeg
-    period: Pos = 4.0
-    falloff: NonNeg = 0.3
-    """Distance over which the zone's wind fades to zero outside the box, m."""
+    direction: Vec3 = _B.direction
+    speed_min: NonNeg = _B.speed_min
+    speed_max: NonNeg = _B.speed_max
+    edge: NonNeg = _B.edge
+    fluctuation_time: Pos = _B.fluctuation_time
 
     @model_validator(mode="after")
     def _check(self) -> BlowerSpec:
@@ -230,11 +236,12 @@ class BlowerSpec(_Model):
 
 class WindSpec(_Model):
     constant: Vec3 = (0.0, 0.0, 0.0)
-    gusts: list[GustSpec] = Field(default_factory=list)
+    gusts: GustSpec = GustSpec()
     blowers: list[BlowerSpec] = Field(default_factory=list)
-    turbulence: NonNeg = 0.0
-    """Standard deviation of a random turbulent component, m/s."""
+    update_hz: Pos = _W.update_hz
+    """Rate at which gusts and blower speeds are updated (and held), Hz."""
     seed: int = 0
+    """Seed of the wind's random processes (WindState)."""
 
 
 class MocapSpec(_Model):
@@ -398,6 +405,11 @@ class Mission(_Model):
                     ("team", "formation", key),
                     "initial γ must have z = 0 (drones start on the floor)",
                 )
+
+        names = [b.name for b in self.environment_spec.boxes if b.name]
+        for k, b in enumerate(self.environment_spec.boxes):
+            if b.name and names.count(b.name) > 1:
+                add(("environment", "boxes", k, "name"), f"duplicate box name {b.name!r}")
 
         steps = self.plan
         if steps[0].type != "takeoff":
