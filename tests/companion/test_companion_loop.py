@@ -1,0 +1,129 @@
+"""The companion process against a fake flight controller, over real UDP and Zenoh (loopback)."""
+
+import asyncio
+import os
+
+import numpy as np
+
+from groundstation.bus import codec as c
+from groundstation.bus import keys as k
+from groundstation.bus.session import AsyncBus, hub_config, member_config
+from groundstation.companion.process import Companion, CompanionConfig
+from groundstation.core.frames import GRAVITY
+from tests.companion.fake_fc import FakeFC
+
+BASE = 18000 + (os.getpid() % 500) * 4
+
+
+async def _wait(pred, timeout: float, step: float = 0.02) -> bool:
+    t = 0.0
+    while t < timeout:
+        if pred():
+            return True
+        await asyncio.sleep(step)
+        t += step
+    return pred()
+
+
+async def _scenario() -> dict:
+    fc_port, bus_port = BASE, BASE + 1
+    fc = FakeFC(fc_port, sysid=2).start()
+    hub = AsyncBus.open(hub_config(bus_port))
+    cfg = CompanionConfig(
+        drone_id=2, fc_port=fc_port, team="t", bus=member_config(bus_port), land_after=1.0
+    )
+    comp = Companion(cfg)
+    stop = asyncio.Event()
+    task = asyncio.create_task(comp.run(stop))
+    tel: list[c.Telemetry] = []
+    events: list[c.Event] = []
+    acks: list[c.Ack] = []
+    hub.subscribe_callback(k.telemetry_key("t", 2), lambda _, d: tel.append(c.decode(d)[1]))
+    hub.subscribe_callback(k.event_key("t", 2), lambda _, d: events.append(c.decode(d)[1]))
+    hub.subscribe_callback(k.ack_key("t", 2), lambda _, d: acks.append(c.decode(d)[1]))
+    sp_st, cmd_st = c.Stamper(0), c.Stamper(0)
+    out: dict = {}
+    sp_task = None
+    target = (0.3, -0.2, 1.9)
+    try:
+        assert await _wait(lambda: comp.state is not None and len(tel) > 0, 10.0)
+
+        async def stream(n_max: int = 10**9) -> None:
+            for i in range(n_max):
+                sp = c.Setpoint(target, t=i * 0.02)
+                hub.publish(k.setpoint_key("t", 2), sp_st.encode(sp))
+                await asyncio.sleep(0.02)
+
+        sp_task = asyncio.create_task(stream())
+        await asyncio.sleep(0.2)
+        hub.publish(k.command_key("t", 2), cmd_st.encode(c.Command(c.CommandCode.START_CONTROL)))
+        assert await _wait(lambda: any(a.code is c.CommandCode.START_CONTROL for a in acks), 3.0)
+        await asyncio.sleep(3.0)
+        # bad input on the setpoint key: malformed, truncated, wrong version, replayed, older
+        good = sp_st.encode(c.Setpoint(target, t=0.0))
+        older = c.encode(
+            c.Setpoint((5.0, 5.0, 5.0), t=0.0), src=0, seq=1, stamp_ns=c.time.time_ns()
+        )
+        bad_version = bytearray(sp_st.encode(c.Setpoint(target)))
+        bad_version[2] = 9
+        for blob in (bytes(40), good[:-3], bytes(bad_version), good, good, older):
+            hub.publish(k.setpoint_key("t", 2), blob)
+        await asyncio.sleep(0.5)
+        out["track"] = [t for t in tel[-20:]]
+        out["filter"] = dict(comp.sp_filter.stats.dropped)
+        out["restarts"] = comp.sp_filter.stats.restarts
+        out["refused_older"] = comp.supervisor.refused_older
+        # setpoints stop: hold, then land
+        sp_task.cancel()
+        assert await _wait(lambda: comp.supervisor.state is c.SupervisorState.HOLD, 1.5)
+        assert await _wait(lambda: comp.supervisor.state is c.SupervisorState.LAND, 2.0)
+        assert await _wait(lambda: fc.mode == 9, 1.0)
+        out["hold_pos"] = tel[-1].pos
+        # flight controller restarts: link lost, then up again
+        fc.stop()
+        assert await _wait(lambda: not comp.fc_link_up, 3.0)
+        fc2 = FakeFC(fc_port, sysid=2).start()
+        try:
+            assert await _wait(lambda: comp.fc_link_up and comp.state.t_fc < 2.0, 5.0)
+        finally:
+            fc2.stop()
+        out["events"] = [e.code for e in events]
+        out["latency"] = np.array(comp.counters.latency)
+        out["loop_p99_us"] = comp.loop_stats.err_p99_us()
+        out["fc_got"] = dict(fc.got)
+        out["m"], out["f_ext"] = fc.m, fc.f_ext
+        return out
+    finally:
+        if sp_task:
+            sp_task.cancel()
+        stop.set()
+        await asyncio.wait_for(task, 5.0)
+        hub.close()
+        if not fc._stop.is_set():
+            fc.stop()
+
+
+def test_companion_tracks_observes_fails_safe_and_reconnects():
+    out = asyncio.run(asyncio.wait_for(_scenario(), 40.0))
+    track = out["track"]
+    for t in track:
+        assert np.linalg.norm(np.subtract(t.pos, t.ref_pos)) < 0.05, (t.pos, t.ref_pos)
+        assert t.flags & c.TEL_CONTROLLING and t.supervisor is c.SupervisorState.TRACKING
+    # observer: true total disturbance D̃ = −m g e3 + f_ext, within 20 %
+    truth = np.array([0.0, 0.0, -out["m"] * GRAVITY]) + out["f_ext"]
+    d_hat = np.array(track[-1].d_hat)
+    assert np.linalg.norm(d_hat - truth) < 0.2 * np.linalg.norm(truth)
+    f = out["filter"]
+    assert f["malformed:BadMagicError"] == 1 and f["malformed:SizeError"] == 1
+    assert f["malformed:VersionError"] == 1 and f["replayed"] >= 1
+    # the forged old setpoint (low seq, fresh stamp) passes the filter as a sender restart, but
+    # the supervisor refuses its older mission time: the reference never jumps back
+    assert out["restarts"] == 1 and out["refused_older"] >= 1
+    assert all(t.ref_pos[0] < 1.0 for t in track)
+    ev = out["events"]
+    for code in (c.EventCode.SETPOINT_STALE, c.EventCode.LANDING, c.EventCode.FC_LINK_LOST):
+        assert code in ev
+    assert ev.count(c.EventCode.FC_LINK_UP) >= 2
+    assert out["fc_got"]["SET_ATTITUDE_TARGET"] > 800
+    print("latency p50/p99 ms", np.percentile(out["latency"], [50, 99]) * 1e3)
+    print("loop p99 period error us", out["loop_p99_us"])
