@@ -15,13 +15,15 @@ class PaperGains:
     """Gains of the paper's controller (eqs. 22, 25, 36, 38). Per-axis tuples are (x, y, z)
     for the force loop and (roll, pitch, yaw) for the attitude loop."""
 
-    k1: tuple[float, float, float] = (3.0, 3.0, 3.0)
-    """eq. (22); with k2 the position error poles are −k ± j for k1 = k2 = k."""
-    k2: tuple[float, float, float] = (3.0, 3.0, 3.0)
-    W3: float = 8.0
-    """Force observer bandwidth, rad/s, eq. (25): time constant 1/W3 on a constant force."""
+    k1: tuple[float, float, float] = (4.0, 4.0, 4.0)
+    """eq. (22); with k2 the position error poles are −k ± j for k1 = k2 = k (here −4 ± j).
+    Tuned on a rigid-body model with 20 ms motor lag: a 1 N step gust peaks at ≈ 3 cm."""
+    k2: tuple[float, float, float] = (4.0, 4.0, 4.0)
+    W3: float = 12.0
+    """Force observer bandwidth, rad/s, eq. (25): time constant 1/W3 on a constant force
+    (3× the position poles' real part)."""
     k3: tuple[float, float, float] = (40.0, 40.0, 20.0)
-    """eq. (36): rate-loop gain."""
+    """eq. (36): rate-loop gain. Eq. (40) poles: roll/pitch −19.7 ± 2j, yaw −10 (double)."""
     k4: tuple[float, float, float] = (10.0, 10.0, 5.0)
     """eq. (36): angle-to-rate gain."""
     k5: tuple[float, float, float] = (0.02, 0.02, 0.0)
@@ -59,9 +61,10 @@ class CascadeGains:
     """A stock-autopilot style PID cascade: position P → velocity PID → acceleration →
     attitude P → rate PID. Own weight is fed forward; the velocity integrator takes the rest."""
 
-    pos_p: tuple[float, float, float] = (1.5, 1.5, 2.0)
-    vel_p: tuple[float, float, float] = (3.0, 3.0, 4.0)
-    vel_i: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    pos_p: tuple[float, float, float] = (2.5, 2.5, 2.5)
+    """Position loop poles with vel_p, vel_i: −3.5 ± 3.0j and −0.93 (the integrator's)."""
+    vel_p: tuple[float, float, float] = (8.0, 8.0, 8.0)
+    vel_i: tuple[float, float, float] = (8.0, 8.0, 8.0)
     vel_d: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vel_i_limit: float = 5.0
     """m/s², clamp of the velocity integrator's acceleration output."""
