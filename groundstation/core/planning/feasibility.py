@@ -14,8 +14,9 @@ Definitions (all documented limits are :class:`SafetyLimits` fields):
   (:mod:`.equilibrium`) under gravity and the d'Alembert force −m0 a (a = the drones' mean reference
   acceleration; exact for a rigidly translating formation) plus an optional steady force (wind). No
   point within every cable's reach is a ``reach`` error; a cable that goes slack is a warning.
-- **thrust**: f_i = ‖m_i (ẍ_id + g e3) − T_i q_i‖ (own weight, reference acceleration, static cable
-  pull) must stay ≤ (1 − thrust_margin) f_max,i; its angle from vertical ≤ max_tilt.
+- **thrust**: f_i = ‖m_i (ẍ_id + g e3) − T_i q_i − D_i‖ (own weight, reference acceleration,
+  static cable pull, optional steady force D_i such as drag) must stay ≤ (1 − thrust_margin)
+  f_max,i; its angle from vertical ≤ max_tilt.
 - **clearance**: drones are upright cylinders (radius, height), the payload a sphere of its radius,
   cables segments drone → payload (:mod:`groundstation.core.geometry`). Required: drone ≥
   drone_clearance, cable ≥ cable_clearance, payload ≥ payload_swing + payload_clearance from every
@@ -237,10 +238,13 @@ def check_samples(
     payload_force: ArrayLike | None = None,
     drone_ids: Sequence[int] | None = None,
     quasi_static: bool = True,
+    drone_force: ArrayLike | None = None,
 ) -> FeasibilityReport:
     """Check dense samples of a plan; see the module docstring for every definition.
 
     payload_force: steady extra force on the payload, (3,) or (T, 3), N (e.g. wind drag).
+    drone_force: steady extra force on each drone, (n, 3) or (T, n, 3), N (e.g. wind drag); the
+    thrust must cancel it.
     quasi_static: include the d'Alembert force −m0 a in the payload equilibrium.
     """
     lim = limits or SafetyLimits()
@@ -381,6 +385,8 @@ def check_samples(
     q /= np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
     Tn = np.nan_to_num(eq.tensions, nan=0.0)
     own = team.mass[None, :, None] * (A + GRAVITY * np.array([0.0, 0.0, 1.0]))
+    if drone_force is not None:
+        own = own - np.broadcast_to(np.asarray(drone_force, dtype=float), own.shape)
     f = np.where(ok[:, None, None], own - Tn[..., None] * q, own)
     fn = np.linalg.norm(f, axis=-1)
     frac = fn / team.f_max
