@@ -7,13 +7,15 @@ at the start of the step; quaternions advanced by the exact exponential map of t
 Per step, for every drone i (payload j = payload_of[i]):
 
 - motor lag: f ← f + α (clip(f_cmd, 0, f_max) − f), τ likewise within ±τ_max, α = 1 − e^(−dt/τ_m);
-- cable (tension only): d = ‖x_j − x_i‖, q = (x_j − x_i)/d; T = max(0, k (d − l) + c ḋ) if d > l else 0;
+- cable (tension only): d = ‖x_j − x_i‖, q = (x_j − x_i)/d,
+  T = max(0, k (d − l) + c ḋ) if d > l else 0;
 - eq. (2): m ẍ_i = f R e3 − m g e3 + T q + D1, D1 = −½ ρ C_dA |v − w| (v − w);
 - eq. (28): J ω̇ + ω × J ω = τ;
 - eq. (4): m0 ẍ0 = −Σ T q − m0 g e3 + D3;
 - floor: velocity-level inelastic contact with Coulomb friction (impulse μ J_n on the horizontal
-  velocity), bodies projected onto the floor; a drone in contact is levelled (yaw kept) and stops
-  rotating. Boxes and the ceiling exert no force: touching them is a collision *event*.
+  velocity); a body that would cross the floor this step is placed on it; a drone in contact is
+  levelled (yaw kept) and stops rotating. Boxes and the ceiling exert no force: touching them is a
+  collision *event*. A slack cable is checked against obstacles as a straight segment.
 """
 
 from __future__ import annotations
@@ -29,7 +31,18 @@ from groundstation.core.physics.wind import blower_profile
 X_POS, X_VEL, X_QUAT, X_OMEGA, X_F, X_TAU, X_ACC, X_CONTACT = 0, 3, 6, 10, 13, 14, 17, 20
 NX = 21
 # drone parameter columns
-P_M, P_J, P_R, P_H, P_FMAX, P_TMAX, P_ALPHA, P_CDA, P_LEN, P_FIXED = 0, 1, 4, 5, 6, 7, 10, 11, 12, 13
+P_M, P_J, P_R, P_H, P_FMAX, P_TMAX, P_ALPHA, P_CDA, P_LEN, P_FIXED = (
+    0,
+    1,
+    4,
+    5,
+    6,
+    7,
+    10,
+    11,
+    12,
+    13,
+)
 NP = 14
 # payload state columns
 Y_POS, Y_VEL, Y_ACC, Y_CONTACT = 0, 3, 6, 9
@@ -265,7 +278,17 @@ def run_steps(
                 dforce[i, 2] = m * (v[2] - v0z) / dt - f * uz
                 if coll[i, c_floor] == 0 and v_in > crash:
                     _record(
-                        ev_f, ev_i, ev_n, t, EV_DRONE, i, c_floor, -1, X[i, 0], X[i, 1], X[i, 2],
+                        ev_f,
+                        ev_i,
+                        ev_n,
+                        t,
+                        EV_DRONE,
+                        i,
+                        c_floor,
+                        -1,
+                        X[i, 0],
+                        X[i, 1],
+                        X[i, 2],
                         -v_in,
                     )
                 coll[i, c_floor] = 1
@@ -279,7 +302,7 @@ def run_steps(
             Jx, Jy, Jz = P[i, P_J], P[i, P_J + 1], P[i, P_J + 2]
             p_, q_, r_ = X[i, 10], X[i, 11], X[i, 12]
             if hit:
-                X[i, 2] = max(X[i, 2], floor + half)
+                X[i, 2] = floor + half
                 X[i, X_CONTACT] = 1.0
                 yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
                 X[i, 6] = math.cos(0.5 * yaw)
@@ -325,7 +348,17 @@ def run_steps(
             if hit:
                 if coll[row, c_floor] == 0 and v_in > crash:
                     _record(
-                        ev_f, ev_i, ev_n, t, EV_PAYLOAD, j, c_floor, -1, Y[j, 0], Y[j, 1], Y[j, 2],
+                        ev_f,
+                        ev_i,
+                        ev_n,
+                        t,
+                        EV_PAYLOAD,
+                        j,
+                        c_floor,
+                        -1,
+                        Y[j, 0],
+                        Y[j, 1],
+                        Y[j, 2],
                         -v_in,
                     )
                 coll[row, c_floor] = 1
@@ -336,7 +369,7 @@ def run_steps(
                 Y[j, 3 + k] = v[k]
                 Y[j, k] += v[k] * dt
             if hit:
-                Y[j, 2] = max(Y[j, 2], floor + Q[j, Q_R])
+                Y[j, 2] = floor + Q[j, Q_R]
                 Y[j, Y_CONTACT] = 1.0
             else:
                 Y[j, Y_CONTACT] = 0.0

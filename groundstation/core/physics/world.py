@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames
 from groundstation.core.geometry import Clearances, Environment, clearances
-from groundstation.core.physics import _kernel as K
+from groundstation.core.physics import _kernel as K  # noqa: N812
 from groundstation.core.physics.wind import WindConfig, WindState
 from groundstation.core.vehicle import TeamParams
 
@@ -150,13 +150,15 @@ class World:
         payload_vel: ArrayLike | None = None,
         fixed: ArrayLike | None = None,
         seed: int | None = None,
+        max_stretch: float = 0.02,
     ) -> None:
         """Place the bodies and clear time, events, motors and wind.
 
         ``drone_pos`` is (n, 3), or (n, 2) for drones resting on the floor. ``payload_pos`` (p, 3)
         defaults to resting on the floor under the mean of its drones. ``fixed`` (n,) bool holds
         drones in place (an anchor: no integration, zero velocity; their cables still pull).
-        Thrust starts at zero.
+        Thrust starts at zero. Raises ValueError when a cable would start stretched more than
+        ``max_stretch`` m (a huge spring force: almost always a mistake).
         """
         n, p = self.n, self.n_payloads
         dp = np.asarray(drone_pos, dtype=float).reshape(n, -1)
@@ -202,6 +204,13 @@ class World:
         self._to_gust = self._gust_steps
         # initialise tensions, taut flags and the disturbance read-out without moving anything
         self._refresh_cables()
+        ext = np.linalg.norm(Y[self._pof, 0:3] - X[:, 0:3], axis=1) - self.team.cable_length
+        if ext.size and ext.max() > max_stretch:
+            i = int(np.argmax(ext))
+            raise ValueError(
+                f"cable {i} starts stretched {ext[i]:.3f} m beyond its length "
+                f"(tension {self.team.cable.stiffness * ext[i]:.0f} N): place the payload closer"
+            )
 
     def set_fixed(self, fixed: ArrayLike) -> None:
         """Hold (True) or release drones (an anchor option for tests and ground rigs)."""
@@ -249,7 +258,9 @@ class World:
             else:
                 body = ("drone", "payload", "cable")[kind]
                 self.collisions.append(
-                    CollisionEvent(float(t), body, idx, self._obstacles[obs], pos, float(depth), other)
+                    CollisionEvent(
+                        float(t), body, idx, self._obstacles[obs], pos, float(depth), other
+                    )
                 )
         # recycle the buffer
         self._ev_n[0] = 0
