@@ -74,7 +74,7 @@ class CompanionConfig:
     mav_sysid: int = 255
     mav_compid: int = 191
     """We speak as the GCS system id (SYSID_MYGCS) from the onboard-computer component."""
-    spin: float = 0.0002
+    spin: float = 0.0
 
 
 @dataclass
