@@ -37,6 +37,18 @@ Array = NDArray[np.float64]
 TorqueMap = Literal["paper", "exact"]
 
 
+def cross3(a: Array, b: Array) -> Array:
+    """a × b over the last axis (np.cross is slow for small stacks)."""
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 def gamma(inertia: ArrayLike, euler: ArrayLike) -> Array:
     """Γ of eqs. (32)–(34): (1/I_x, 1/(I_y cφ), 1/(I_z cφ cθ)); (n, 3), (n, 3) → (n, 3)."""
     inertia = np.asarray(inertia, dtype=float)
@@ -78,7 +90,7 @@ def euler_accel_to_torque(
     deta = body_rates_to_euler_rates(eta, w)
     wdot = np.einsum("...ij,...j->...i", euler_rate_matrix(eta), np.asarray(alpha, dtype=float))
     wdot = wdot + np.einsum("...ij,...j->...i", euler_rate_matrix_dot(eta, deta), deta)
-    return J * wdot + np.cross(w, J * w)
+    return J * wdot + cross3(w, J * w)
 
 
 def torque_to_euler_accel(
@@ -89,7 +101,7 @@ def torque_to_euler_accel(
     w = np.asarray(omega, dtype=float)
     J = np.asarray(inertia, dtype=float)
     deta = body_rates_to_euler_rates(eta, w)
-    wdot = (np.asarray(tau, dtype=float) - np.cross(w, J * w)) / J
+    wdot = (np.asarray(tau, dtype=float) - cross3(w, J * w)) / J
     wdot = wdot - np.einsum("...ij,...j->...i", euler_rate_matrix_dot(eta, deta), deta)
     return body_rates_to_euler_rates(eta, wdot)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from groundstation.core.control.attitude import cross3
 from groundstation.core.control.gains import CascadeGains, PaperGains
 from groundstation.core.control.paper import PaperController
 from groundstation.core.control.thrust_direction import thrust_direction
@@ -93,7 +94,7 @@ class CascadeController:
         self._rate_err_prev = e_w
         alpha = np.asarray(g.rate_p) * e_w + self._ri + np.asarray(g.rate_d) * d
         w = nav.omega
-        tau = self._J * alpha + np.cross(w, self._J * w)
+        tau = self._J * alpha + cross3(w, self._J * w)
         tau_c = np.clip(tau, -self.team.tau_max, self.team.tau_max)
         if dt > 0.0:
             free = np.abs(tau_c - tau) < 1e-12

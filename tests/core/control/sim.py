@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.core import frames
+from groundstation.core.control.attitude import cross3
 from groundstation.core.control.types import AttitudeCommand, NavState, Reference, TeamController
 from groundstation.core.vehicle import TeamParams
 
@@ -65,7 +66,8 @@ def simulate(
     ctrl.reset(nav)
     for k in range(steps):
         t = k * dt
-        eta = frames.quat_to_euler(q)
+        R = frames.quat_to_rot(q)
+        eta = frames.rot_to_euler(R)
         nav = NavState(pos.copy(), vel.copy(), acc.copy(), eta, w.copy())
         r = ref(t)
         if k % force_every == 0:
@@ -83,14 +85,13 @@ def simulate(
         # Motors (exact first-order lag over the step).
         f_act = cmd.thrust + (f_act - cmd.thrust) * a_m
         tau_act = tau_cmd + (tau_act - tau_cmd) * a_m[:, None]
-        R = frames.quat_to_rot(q)
         F_ext = np.zeros((n, 3)) if force is None else force(t)
         acc = (f_act[:, None] * R[:, :, 2] + F_ext) / m
         acc[:, 2] -= g
         vel = vel + acc * dt
         pos = pos + vel * dt
         T_ext = np.zeros((n, 3)) if torque is None else torque(t)
-        wdot = (tau_act + T_ext - np.cross(w, J * w)) / J
+        wdot = (tau_act + T_ext - cross3(w, J * w)) / J
         w = w + wdot * dt
         q = frames.quat_integrate(q, w, dt)
     return SimResult(
