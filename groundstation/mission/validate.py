@@ -29,7 +29,7 @@ from groundstation.core.planning.feasibility import (
 )
 from groundstation.mission.errors import MissionError, MissionIssue
 
-BLEND_SAMPLES = 60
+BLEND_SAMPLES = 61
 """Minimum number of samples along every formation blend."""
 
 
@@ -249,7 +249,8 @@ def _wind_forces(mission: Any, team: Any, samples: PlanSamples) -> tuple[Any, An
 
 
 def _step_lines(text: str | None) -> dict[tuple, tuple[int, int]]:
-    """{("plan", k) or ("plan", k, field): (line, column)} from the YAML/JSON text (1-based)."""
+    """{("plan", k), ("plan", k, field), ("team", "formation"): (line, column)}, 1-based, from the
+    YAML/JSON text (JSON is read as YAML)."""
     if not text:
         return {}
     try:
@@ -262,6 +263,10 @@ def _step_lines(text: str | None) -> dict[tuple, tuple[int, int]]:
     if not isinstance(root, yaml.MappingNode):
         return out
     for key, val in root.value:
+        if getattr(key, "value", None) == "team" and isinstance(val, yaml.MappingNode):
+            for tk, _tv in val.value:
+                if tk.value == "formation":
+                    out[("team", "formation")] = (tk.start_mark.line + 1, tk.start_mark.column + 1)
         if getattr(key, "value", None) != "plan" or not isinstance(val, yaml.SequenceNode):
             continue
         for k, item in enumerate(val.value):
@@ -272,6 +277,37 @@ def _step_lines(text: str | None) -> dict[tuple, tuple[int, int]]:
                         fk.start_mark.line + 1,
                         fk.start_mark.column + 1,
                     )
+    return out
+
+
+def _formation_reach(mission: Any, lines: dict[tuple, tuple[int, int]]) -> list[Problem]:
+    """Every formation the plan reaches must be able to hold the payload (tied to its step)."""
+    team = mission.team_params()
+    out: list[Problem] = []
+    gam = dict(mission.team.formation)
+    ids = list(mission.ids)
+
+    def hang(k: int | None) -> None:
+        X = np.zeros((len(ids), 3))
+        for i, drone in enumerate(ids):
+            if drone in gam and drone != mission.team.leader:
+                X[i] = gam[drone]
+        eq = hanging_equilibrium(X, team.cable_length, float(team.payload_mass[0]))
+        if eq.ok:
+            return
+        if k is None:
+            path, loc = "team.formation", ("team", "formation")
+        else:
+            path, loc = f"plan[{k}].gammas", ("plan", k, "gammas")
+        line, col = lines.get(loc, lines.get(loc[:2], (None, None)))
+        msg = f"the payload cannot hang from this formation: {eq.reason}"
+        out.append(Problem(ERROR, "plan", path, msg, line, col))
+
+    hang(None)
+    for k, step in enumerate(mission.plan):
+        if step.type == "formation":
+            gam.update(step.gammas)
+            hang(k)
     return out
 
 
@@ -360,6 +396,9 @@ def validate_mission(
 
     report = ValidationReport(source)
     lines = _step_lines(text)
+    report.problems += _formation_reach(mission, lines)
+    if report.problems:
+        return report
     try:
         plan = compile_plan(mission)
     except PlanError as e:
