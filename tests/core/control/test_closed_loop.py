@@ -120,3 +120,18 @@ def test_make_controller_rejects_unknown_names() -> None:
         make_controller("pid", TEAM1)
     assert isinstance(make_controller("no-observer", TEAM1), NoObserverController)
     assert np.all(make_controller("no-observer", TEAM1).force_disturbance() == 0.0)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"force_observer_form": "acceleration"},
+        {"torque_map": "paper"},
+        {"motor_model": False},
+    ],
+)
+def test_paper_controller_variants_remove_constant_force(options: dict) -> None:
+    g = PaperGains(**options)
+    p0, F = P0[1:2], F_CONST[1:2]
+    res = simulate(PaperController(TEAM1, g), TEAM1, hold(p0), 2.5, p0, lambda t: F)
+    assert np.all(np.abs(res.pos[-1] - res.ref_pos[-1]) < 2e-3)
