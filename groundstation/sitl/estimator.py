@@ -1,0 +1,108 @@
+"""The flight controllers' own navigation estimates, vectorised over all vehicles.
+
+Each row is one flight controller's "EKF": position and velocity propagated with its IMU
+(specific force rotated by the attitude, minus gravity) and corrected by external navigation
+samples with a second-order complementary observer (bandwidth ``omega``). Roll, pitch and body
+rates come from the IMU (the AHRS itself is not simulated: the attitude is the model's AHRS); yaw is
+corrected towards external navigation yaw when it is given. Without external navigation the
+position dead-reckons and :meth:`NavBank.nav_age` grows, which the flight controller's EKF
+failsafe watches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from groundstation.core.control.types import NavState
+from groundstation.core.frames import (
+    E3,
+    GRAVITY,
+    body_rates_to_euler_rates,
+    euler_to_rot,
+    wrap_angle,
+)
+
+Array = NDArray[np.float64]
+
+
+class NavBank:
+    """n navigation estimates."""
+
+    def __init__(self, n: int, omega: float = 8.0, yaw_tau: float = 0.2) -> None:
+        self.n = n
+        self.omega = omega
+        self.yaw_tau = yaw_tau
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.acc = np.zeros((n, 3))
+        self.euler = np.zeros((n, 3))
+        self.omega_body = np.zeros((n, 3))
+        self.gyro = np.zeros((n, 3))
+        self.accel = np.tile(GRAVITY * E3, (n, 1))
+        self.last_nav = np.full(n, -np.inf)
+        self.nav_count = np.zeros(n, dtype=np.int64)
+        self.initialised = np.zeros(n, dtype=bool)
+        self.t = 0.0
+
+    def predict(self, t: float, gyro: Array, accel: Array, euler: Array) -> None:
+        """Propagate every row to time ``t`` with IMU data and the AHRS attitude ``euler``."""
+        dt = t - self.t
+        self.t = t
+        self.gyro = gyro
+        self.accel = accel
+        yaw = self.euler[:, 2] + body_rates_to_euler_rates(self.euler, gyro)[:, 2] * max(dt, 0.0)
+        self.euler = np.array(euler, dtype=float)
+        # yaw: gyro-propagated and corrected by external yaw once that arrives; the AHRS (model)
+        # heading before
+        ext = self.nav_count > 0
+        self.euler[ext, 2] = wrap_angle(yaw[ext])
+        self.omega_body = gyro
+        R = euler_to_rot(self.euler)
+        self.acc = np.einsum("nij,nj->ni", R, accel) - GRAVITY * E3
+        if dt > 0:
+            self.pos += self.vel * dt + 0.5 * self.acc * dt * dt
+            self.vel += self.acc * dt
+
+    def correct(
+        self,
+        i: int,
+        t: float,
+        pos: Array,
+        yaw: float | None = None,
+        vel: Array | None = None,
+    ) -> None:
+        """Fuse one external navigation sample (world ENU) of row ``i`` taken at time ``t``."""
+        pos = np.asarray(pos, dtype=float)
+        dtn = min(max(t - self.last_nav[i], 0.0), 0.1)
+        err = pos - self.pos[i]
+        if not self.initialised[i] or np.linalg.norm(err) > 1.0:
+            self.pos[i] = pos
+            self.vel[i] = 0.0 if vel is None else vel
+            self.initialised[i] = True
+        else:
+            w = self.omega
+            self.pos[i] += 2.0 * w * dtn * err
+            self.vel[i] += w * w * dtn * err
+            if vel is not None:
+                self.vel[i] += min(1.0, 5.0 * dtn) * (np.asarray(vel) - self.vel[i])
+        if yaw is not None:
+            if self.nav_count[i] == 0:
+                self.euler[i, 2] = yaw
+            else:
+                a = min(1.0, max(dtn, 0.005) / self.yaw_tau)
+                self.euler[i, 2] += a * float(wrap_angle(yaw - self.euler[i, 2]))
+        self.last_nav[i] = t
+        self.nav_count[i] += 1
+
+    def nav_age(self, i: int, now: float) -> float:
+        return float(now - self.last_nav[i])
+
+    def state(self) -> NavState:
+        return NavState(
+            pos=self.pos.copy(),
+            vel=self.vel.copy(),
+            acc=self.acc.copy(),
+            euler=self.euler.copy(),
+            omega=self.omega_body.copy(),
+        )

@@ -1,0 +1,195 @@
+"""The SITL's I/O: UDP endpoints per vehicle and link, and the real-time pacing loop.
+
+Vehicle i (1-based) serves link 0 (ground control) on ``base_port + stride·(i−1)`` and link 1
+(companion) one port above, on 127.0.0.1 unless told otherwise. Like ArduPilot's ``udpin`` ports
+each endpoint answers whoever sends to it: every address heard from in the last
+``PEER_TIMEOUT`` s receives that link's traffic. Datagrams are decoded one by one; bad ones are
+counted on the vehicle's flight controller.
+
+:class:`SitlRunner` paces :meth:`SitlSim.step` to the monotonic clock (times ``speed``) against
+absolute deadlines, so timing errors do not accumulate; when it falls more than ``max_lag`` behind
+it drops the backlog and counts an overrun.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass, field
+
+from groundstation.sitl.codec import Decoder, Encoder
+from groundstation.sitl.fc import Outgoing
+from groundstation.sitl.sim import SitlSim
+
+PEER_TIMEOUT = 30.0
+MAX_PEERS = 8
+
+
+@dataclass
+class LinkConfig:
+    host: str = "127.0.0.1"
+    base_port: int = 14550
+    stride: int = 10
+    offsets: tuple[int, ...] = (0, 1)
+    """Port offsets of the links: 0 ground control, 1 companion."""
+
+    def port(self, vehicle: int, link: int) -> int:
+        """UDP port of link ``link`` of vehicle ``vehicle`` (0-based)."""
+        return self.base_port + self.stride * vehicle + self.offsets[link]
+
+
+class Endpoint(asyncio.DatagramProtocol):
+    """One MAVLink link of one vehicle over UDP."""
+
+    def __init__(self, runner: SitlRunner, vehicle: int, link: int) -> None:
+        self.runner = runner
+        self.vehicle = vehicle
+        self.link = link
+        self.decoder = Decoder()
+        self.encoder = Encoder(runner.sim.fcs[vehicle].sysid)
+        self.transport: asyncio.DatagramTransport | None = None
+        self.peers: dict[tuple, float] = {}
+        self.rx_datagrams = 0
+        self.tx_frames = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        self.rx_datagrams += 1
+        now = time.monotonic()
+        if addr not in self.peers and len(self.peers) >= MAX_PEERS:
+            oldest = min(self.peers, key=self.peers.__getitem__)
+            del self.peers[oldest]
+        self.peers[addr] = now
+        fc = self.runner.sim.fcs[self.vehicle]
+        st = self.decoder.stats
+        bad0, tr0 = st.bad, st.truncated
+        msgs = self.decoder.feed(data)
+        fc.counters.bad_frames += st.bad - bad0
+        fc.counters.truncated += st.truncated - tr0
+        for msg in msgs:
+            if msg.get_srcSystem() == fc.sysid and msg.get_srcComponent() == fc.compid:
+                continue  # our own echo
+            try:
+                out = self.runner.sim.handle(self.vehicle, self.link, msg)
+            except Exception:  # never let one message take the vehicle down
+                fc.counters.refused += 1
+                continue
+            self.runner.dispatch(self.vehicle, out)
+
+    def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable
+        pass
+
+    def send(self, o: Outgoing) -> None:
+        if self.transport is None or not self.peers:
+            return
+        data = self.encoder.encode(o.msg)
+        now = time.monotonic()
+        stale = [a for a, t in self.peers.items() if now - t > PEER_TIMEOUT]
+        for a in stale:
+            del self.peers[a]
+        for addr in self.peers:
+            self.transport.sendto(data, addr)
+            self.tx_frames += 1
+
+
+@dataclass
+class RunStats:
+    periods: int = 0
+    overruns: int = 0
+    wall: float = 0.0
+    cpu: float = 0.0
+    late_max: float = 0.0
+    """Largest lateness of a period against its deadline, s."""
+    lateness: list[float] = field(default_factory=list)
+
+    @property
+    def cpu_fraction(self) -> float:
+        return self.cpu / self.wall if self.wall > 0 else 0.0
+
+
+class SitlRunner:
+    """Serves every vehicle of ``sim`` over UDP and paces it to the wall clock."""
+
+    def __init__(
+        self,
+        sim: SitlSim,
+        links: LinkConfig | None = None,
+        speed: float = 1.0,
+        max_lag: float = 0.25,
+    ) -> None:
+        self.sim = sim
+        self.links = links or LinkConfig()
+        self.speed = float(speed)
+        self.max_lag = max_lag
+        self.endpoints: list[list[Endpoint]] = []
+        self.stats = RunStats()
+        self._stop = asyncio.Event()
+
+    async def open(self) -> None:
+        """Bind every endpoint."""
+        loop = asyncio.get_running_loop()
+        for i in range(self.sim.n):
+            row = []
+            for link in range(len(self.links.offsets)):
+                ep = Endpoint(self, i, link)
+                await loop.create_datagram_endpoint(
+                    lambda ep=ep: ep, local_addr=(self.links.host, self.links.port(i, link))
+                )
+                row.append(ep)
+            self.endpoints.append(row)
+
+    def close(self) -> None:
+        for row in self.endpoints:
+            for ep in row:
+                if ep.transport is not None:
+                    ep.transport.close()
+        self.endpoints = []
+
+    def dispatch(self, vehicle: int, out: list[Outgoing]) -> None:
+        eps = self.endpoints[vehicle] if vehicle < len(self.endpoints) else []
+        for o in out:
+            if o.link is None:
+                for ep in eps:
+                    ep.send(o)
+            elif 0 <= o.link < len(eps):
+                eps[o.link].send(o)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def run(self, duration: float | None = None) -> RunStats:
+        """Run until :meth:`stop` (or for ``duration`` wall seconds)."""
+        sim = self.sim
+        period_wall = sim.period / self.speed
+        t0 = time.monotonic()
+        c0 = time.process_time()
+        k = 0
+        st = self.stats
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if duration is not None and now - t0 >= duration:
+                break
+            due = t0 + k * period_wall
+            if now - due > self.max_lag:
+                # hopelessly behind: drop the backlog and carry on from now
+                st.overruns += 1
+                skipped = int((now - due) / period_wall)
+                k += skipped
+                continue
+            while due <= now:
+                late = now - due
+                st.late_max = max(st.late_max, late)
+                if len(st.lateness) < 200_000:
+                    st.lateness.append(late)
+                for i, o in sim.step():
+                    self.dispatch(i, [o])
+                k += 1
+                st.periods += 1
+                due = t0 + k * period_wall
+                now = time.monotonic()
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+        st.wall = time.monotonic() - t0
+        st.cpu = time.process_time() - c0
+        return st
