@@ -26,7 +26,7 @@ F_CONST = np.array([[0.0, 0.0, -1.0], [0.6, 0.0, -0.8], [0.0, -0.5, 0.4]])
 
 def test_no_observer_steady_state_error() -> None:
     g = PaperGains()
-    res = simulate(NoObserverController(TEAM3, g), TEAM3, hold(P0), 4.0, P0, lambda t: F_CONST)
+    res = simulate(NoObserverController(TEAM3, g), TEAM3, hold(P0), 3.0, P0, lambda t: F_CONST)
     err = res.pos[-1] - res.ref_pos[-1]
     k1, k2 = np.asarray(g.k1), np.asarray(g.k2)
     expected = F_CONST / (TEAM3.mass[:, None] * (1 + k1 * k2))
@@ -36,7 +36,7 @@ def test_no_observer_steady_state_error() -> None:
 
 
 def test_paper_controller_removes_constant_force() -> None:
-    res = simulate(PaperController(TEAM3), TEAM3, hold(P0), 4.0, P0, lambda t: F_CONST)
+    res = simulate(PaperController(TEAM3), TEAM3, hold(P0), 3.0, P0, lambda t: F_CONST)
     err = res.pos[-1] - res.ref_pos[-1]
     assert np.all(np.abs(err) < 1e-3)
     assert np.all(np.abs(err[:, 2]) < 1e-3)  # altitude: goal < 1 cm
@@ -54,12 +54,12 @@ def test_paper_controller_wind_gust_goal() -> None:
         return np.array([[gx, gy, -1.0]])
 
     p0 = P0[:1]
-    res = simulate(PaperController(TEAM1), TEAM1, hold(p0), 5.0, p0, wind)
+    res = simulate(PaperController(TEAM1), TEAM1, hold(p0), 4.5, p0, wind)
     e = np.linalg.norm(res.pos[:, 0] - res.ref_pos[:, 0], axis=1)
     assert e.max() < 0.05
     assert np.sqrt(np.mean(e**2)) < 0.02
     # the no-observer baseline misses the goal by far on the same run
-    res0 = simulate(NoObserverController(TEAM1), TEAM1, hold(p0), 5.0, p0, wind)
+    res0 = simulate(NoObserverController(TEAM1), TEAM1, hold(p0), 4.5, p0, wind)
     e0 = np.linalg.norm(res0.pos[:, 0] - res0.ref_pos[:, 0], axis=1)
     assert e0.max() > 2 * e.max()
 
@@ -78,18 +78,18 @@ def test_torque_disturbance_is_estimated_and_rejected() -> None:
 def test_cascade_hover_with_payload_and_step() -> None:
     def ref(t: float) -> Reference:
         p = P0[:1].copy()
-        if t >= 4.0:
+        if t >= 3.0:
             p[0, 0] += 1.0
         return Reference.hold(p)
 
-    res = simulate(CascadeController(TEAM1), TEAM1, ref, 8.0, P0[:1], lambda t: F_CONST[:1])
+    res = simulate(CascadeController(TEAM1), TEAM1, ref, 6.0, P0[:1], lambda t: F_CONST[:1])
     t = res.t
     e = res.pos[:, 0] - res.ref_pos[:, 0]
-    before = (t > 3.5) & (t < 4.0)
+    before = (t > 2.5) & (t < 3.0)
     assert np.all(np.abs(e[before]) < 0.01)  # the integrator took the payload's weight
-    after = t > 7.0
+    after = t > 5.5
     assert np.all(np.abs(e[after]) < 0.03)
-    overshoot = res.pos[t > 4.0, 0, 0].max() - (P0[0, 0] + 1.0)
+    overshoot = res.pos[t > 3.0, 0, 0].max() - (P0[0, 0] + 1.0)
     assert overshoot < 0.25
     assert np.degrees(np.abs(res.euler[:, 0, :2]).max()) <= 35.0 + 1.0
 
