@@ -256,7 +256,7 @@ def _step_lines(text: str | None) -> dict[tuple, tuple[int, int]]:
     try:
         import yaml
 
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except Exception:
         return {}
     out: dict[tuple, tuple[int, int]] = {}

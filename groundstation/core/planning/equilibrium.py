@@ -20,6 +20,7 @@ Everything is vectorised over a leading batch axis (:func:`hanging_equilibrium_m
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import combinations
@@ -113,15 +114,22 @@ def _combos(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.in
 
 
 def _unit(v: Array) -> tuple[Array, Array]:
-    nrm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(nrm > 0, nrm, 1.0), nrm[..., 0]
+    nrm = np.sqrt(np.einsum("...k,...k->...", v, v))
+    return v / np.where(nrm > 0, nrm, 1.0)[..., None], nrm
+
+
+def _cross(a: Array, b: Array) -> Array:
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def _any_perpendicular(u: Array) -> Array:
     """A unit vector perpendicular to each unit vector u (..., 3)."""
     a = np.where(np.abs(u[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-    w = np.cross(u, a)
-    return _unit(w)[0]
+    return _unit(_cross(u, a))[0]
 
 
 def hanging_equilibrium_many(
@@ -164,7 +172,9 @@ def hanging_equilibrium_many(
         dd = d[:, None, :]
         w = dd - np.sum(dd * u, axis=-1, keepdims=True) * u
         w, wn = _unit(w)
-        w = np.where((wn > 1e-12)[..., None], w, _any_perpendicular(u))
+        par = wn <= 1e-12  # d along the centre line: every point of the circle is optimal
+        if par.any():
+            w[par] = _any_perpendicular(u[par])
         p2 = c + np.sqrt(np.maximum(r2, 0.0))[..., None] * w
         p2[(D <= _DEGEN) | (r2 < -_FEAS_TOL)] = np.nan
         cands.append(p2)
@@ -177,7 +187,7 @@ def hanging_equilibrium_many(
         i = np.sum(ex * v13, axis=-1)
         ey, jn = _unit(v13 - i[..., None] * ex)
         j = np.sum(ey * v13, axis=-1)
-        ez = np.cross(ex, ey)
+        ez = _cross(ex, ey)
         bad = (dab <= _DEGEN) | (jn <= _DEGEN)
         dabs = np.where(bad, 1.0, dab)
         js = np.where(bad, 1.0, j)
@@ -194,7 +204,8 @@ def hanging_equilibrium_many(
         cands += [up, dn]
 
     P = np.concatenate(cands, axis=1)  # (B, C, 3)
-    dist = np.linalg.norm(P[:, :, None, :] - X[:, None, :, :], axis=-1)  # (B, C, n)
+    dP = P[:, :, None, :] - X[:, None, :, :]
+    dist = np.sqrt(np.einsum("bcnk,bcnk->bcn", dP, dP))  # (B, C, n)
     with np.errstate(invalid="ignore"):
         feasible = np.all(dist <= L[:, None, :] + _FEAS_TOL, axis=-1)
         score = np.where(feasible, np.einsum("bck,bk->bc", P, d), -np.inf)
@@ -205,8 +216,10 @@ def hanging_equilibrium_many(
     active = members[best]  # (B, n)
     diff = pos[:, None, :] - X  # (B, n, 3)
     q, dn_ = _unit(diff)
-    A = np.where(active[:, None, :], np.swapaxes(q, 1, 2), 0.0)  # (B, 3, n)
-    T = np.einsum("bnk,bk->bn", np.linalg.pinv(A), F)
+    # least squares on the active cables: (QᵀQ) T = Qᵀ F, inactive rows pinned to T = 0
+    Q = np.where(active[..., None], q, 0.0)  # (B, n, 3)
+    M = np.einsum("bik,bjk->bij", Q, Q) + np.eye(n) * (~active)[:, None, :] + 1e-12 * np.eye(n)
+    T = np.linalg.solve(M, np.einsum("bik,bk->bi", Q, F)[..., None])[..., 0]
     T = np.where(active, np.maximum(T, 0.0), 0.0)
     T[no_force] = 0.0
     slack = np.maximum(L - dn_, 0.0)
@@ -238,10 +251,115 @@ def hanging_equilibrium(
     """Static payload equilibrium for drones (n, 3) on cables (n,) holding payload_mass kg.
 
     extra_force (3,), N: a steady force on the payload besides gravity (e.g. wind drag).
+    Same answer as :func:`hanging_equilibrium_many`, by a scalar path (tens of µs for n = 3).
     """
     X = np.asarray(drones, dtype=float)
+    L = np.broadcast_to(np.asarray(cable_lengths, dtype=float), X.shape[:1])
+    F = [0.0, 0.0, -payload_mass * gravity]
+    if extra_force is not None:
+        F = [a + float(b) for a, b in zip(F, np.asarray(extra_force, dtype=float), strict=True)]
+    if X.ndim == 2 and X.shape[1] == 3 and X.shape[0] <= 6:
+        out = _single(X.tolist(), L.tolist(), F)
+        if out is not None:
+            return out
     ef = None if extra_force is None else np.asarray(extra_force, dtype=float)[None]
-    return hanging_equilibrium_many(X[None], cable_lengths, payload_mass, ef, gravity).item(0)
+    return hanging_equilibrium_many(X[None], L, payload_mass, ef, gravity).item(0)
+
+
+def _sub(a: list[float], b: list[float]) -> list[float]:
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _axpy(x: list[float], s: float, v: list[float]) -> list[float]:
+    return [x[0] + s * v[0], x[1] + s * v[1], x[2] + s * v[2]]
+
+
+def _single(X: list[list[float]], L: list[float], F: list[float]) -> Equilibrium | None:
+    """Pure-Python active-set enumeration for one small configuration; None when degenerate
+    enough (no force, parallel geometry) to leave to the vectorised path."""
+    n = len(X)
+    fn = math.sqrt(_dot(F, F))
+    if fn <= 1e-12:
+        return None
+    d = [F[0] / fn, F[1] / fn, F[2] / fn]
+    best: tuple[float, list[float], tuple[int, ...]] | None = None
+
+    def consider(p: list[float], act: tuple[int, ...]) -> None:
+        nonlocal best
+        sc = _dot(p, d)
+        if best is not None and sc <= best[0]:
+            return
+        for k in range(n):
+            v = _sub(p, X[k])
+            if _dot(v, v) > (L[k] + _FEAS_TOL) ** 2:
+                return
+        best = (sc, p, act)
+
+    for i in range(n):
+        consider(_axpy(X[i], L[i], d), (i,))
+    for i, j in combinations(range(n), 2):
+        e = _sub(X[j], X[i])
+        D = math.sqrt(_dot(e, e))
+        if D <= _DEGEN:
+            continue
+        u = [e[0] / D, e[1] / D, e[2] / D]
+        a = (D * D + L[i] ** 2 - L[j] ** 2) / (2 * D)
+        r2 = L[i] ** 2 - a * a
+        if r2 < -_FEAS_TOL:
+            continue
+        w = _axpy(d, -_dot(d, u), u)
+        wn = math.sqrt(_dot(w, w))
+        if wn <= 1e-12:
+            return None
+        consider(_axpy(_axpy(X[i], a, u), math.sqrt(max(r2, 0.0)) / wn, w), (i, j))
+    for i, j, k in combinations(range(n), 3):
+        e = _sub(X[j], X[i])
+        dab = math.sqrt(_dot(e, e))
+        if dab <= _DEGEN:
+            continue
+        ex = [e[0] / dab, e[1] / dab, e[2] / dab]
+        v13 = _sub(X[k], X[i])
+        ii = _dot(ex, v13)
+        ey = _axpy(v13, -ii, ex)
+        jn = math.sqrt(_dot(ey, ey))
+        if jn <= _DEGEN:
+            continue
+        ey = [ey[0] / jn, ey[1] / jn, ey[2] / jn]
+        jj = _dot(ey, v13)
+        ez = [
+            ex[1] * ey[2] - ex[2] * ey[1],
+            ex[2] * ey[0] - ex[0] * ey[2],
+            ex[0] * ey[1] - ex[1] * ey[0],
+        ]
+        x = (L[i] ** 2 - L[j] ** 2 + dab * dab) / (2 * dab)
+        y = (L[i] ** 2 - L[k] ** 2 + ii * ii + jj * jj) / (2 * jj) - (ii / jj) * x
+        z2 = L[i] ** 2 - x * x - y * y
+        if z2 < -_FEAS_TOL * (1.0 + L[i]):
+            continue
+        z = math.sqrt(max(z2, 0.0))
+        base = _axpy(_axpy(X[i], x, ex), y, ey)
+        consider(_axpy(base, z, ez), (i, j, k))
+        consider(_axpy(base, -z, ez), (i, j, k))
+    if best is None:
+        return None  # the vectorised path names the cause
+    _, p, act = best
+    qs = []
+    slack = np.zeros(n)
+    for m in range(n):
+        v = _sub(p, X[m])
+        dn = math.sqrt(_dot(v, v))
+        slack[m] = max(L[m] - dn, 0.0)
+        qs.append([v[0] / dn, v[1] / dn, v[2] / dn] if dn > 0 else [0.0, 0.0, -1.0])
+    Q = np.array([qs[m] for m in act])  # (k, 3)
+    t_act = np.linalg.solve(Q @ Q.T + 1e-12 * np.eye(len(act)), Q @ np.array(F))
+    T = np.zeros(n)
+    T[list(act)] = np.maximum(t_act, 0.0)
+    taut = np.greater(T, 1e-9 * fn)
+    return Equilibrium(True, np.array(p), T, taut, slack, None)
 
 
 def cable_directions(drones: ArrayLike, payload_pos: ArrayLike) -> Array:

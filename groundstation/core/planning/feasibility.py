@@ -161,6 +161,12 @@ class FeasibilityReport:
 # --- helpers -------------------------------------------------------------------------------------
 
 
+def _norm(v: Array, keepdims: bool = False) -> Array:
+    """Euclidean norm along the last axis (faster than np.linalg.norm for small arrays)."""
+    out = np.sqrt(np.einsum("...k,...k->...", v, v))
+    return out[..., None] if keepdims else out
+
+
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     """Contiguous True runs of a 1-D mask as (start, stop) index pairs."""
     if not mask.any():
@@ -272,8 +278,8 @@ def check_samples(
         return f"drone {ids[i]}"
 
     # --- speed and acceleration limits
-    speed = np.linalg.norm(V, axis=-1)
-    accn = np.linalg.norm(A, axis=-1)
+    speed = _norm(V)
+    accn = _norm(A)
     report.peak_speed = float(speed.max(initial=0.0))
     report.peak_acceleration = float(accn.max(initial=0.0))
     _emit(
@@ -311,7 +317,7 @@ def check_samples(
     pairs = list(combinations(range(n), 2))
     if pairs:
         P = np.array(pairs)
-        sep = np.linalg.norm(X[:, P[:, 0]] - X[:, P[:, 1]], axis=-1)  # (T, P)
+        sep = _norm(X[:, P[:, 0]] - X[:, P[:, 1]])  # (T, P)
         sep_lim = np.maximum(lim.separation, r[P[:, 0]] + r[P[:, 1]] + lim.drone_clearance)
         w = np.unravel_index(np.argmin(sep), sep.shape)
         report.min_separation = (float(sep[w]), float(t[w[0]]), pairs[int(w[1])])
@@ -351,7 +357,7 @@ def check_samples(
         def reach_finding(_k: int, w: int, _s: float) -> Finding:
             i, j = (int(c) for c in cause[w])
             if i >= 0:
-                d = float(np.linalg.norm(X[w, i] - X[w, j]))
+                d = float(_norm(X[w, i] - X[w, j]))
                 what = (
                     f"cables of drones {ids[i]} and {ids[j]} cannot reach a common point "
                     f"(drones {d:.2f} m apart, cables {Lc[i] + Lc[j]:.2f} m together)"
@@ -382,13 +388,13 @@ def check_samples(
 
     # --- thrust and tilt: m(a + g e3) − T q
     q = pay[:, None, :] - X
-    q /= np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+    q /= np.maximum(_norm(q, keepdims=True), 1e-12)
     Tn = np.nan_to_num(eq.tensions, nan=0.0)
     own = team.mass[None, :, None] * (A + GRAVITY * np.array([0.0, 0.0, 1.0]))
     if drone_force is not None:
         own = own - np.broadcast_to(np.asarray(drone_force, dtype=float), own.shape)
     f = np.where(ok[:, None, None], own - Tn[..., None] * q, own)
-    fn = np.linalg.norm(f, axis=-1)
+    fn = _norm(f)
     frac = fn / team.f_max
     report.thrust_fraction = frac
     w = np.unravel_index(np.argmax(frac), frac.shape)
@@ -409,7 +415,7 @@ def check_samples(
             limit=fmax_ok,
         ),
     )
-    tilt = np.degrees(np.arctan2(np.linalg.norm(f[..., :2], axis=-1), f[..., 2]))
+    tilt = np.degrees(np.arctan2(_norm(f[..., :2]), f[..., 2]))
     _emit(
         findings,
         samples,

@@ -150,3 +150,24 @@ def test_degenerate_coincident_drones() -> None:
     np.testing.assert_allclose(eq.pos, [0.25, 0, 2 - np.sqrt(1 - 0.25**2)], atol=1e-9)
     q = cable_directions(X, eq.pos)
     np.testing.assert_allclose(eq.tensions @ q, [0, 0, -0.3 * GRAVITY], atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5])
+def test_scalar_path_matches_vectorised(n: int) -> None:
+    rng = np.random.default_rng(100 + n)
+    B = 200
+    XB = rng.uniform([-1, -1, 1.0], [1, 1, 2.0], size=(B, n, 3))
+    L = rng.uniform(0.6, 2.0, size=n)
+    wind = np.zeros((B, 3))
+    wind[:, :2] = rng.normal(0, 1.0, size=(B, 2))
+    many = hanging_equilibrium_many(XB, L, 0.3, extra_force=wind)
+    assert many.ok.any() and (~many.ok).any() if n > 2 else many.ok.any()
+    for b in range(B):
+        one = hanging_equilibrium(XB[b], L, 0.3, extra_force=wind[b])
+        assert one.ok == many.ok[b]
+        if one.ok:
+            np.testing.assert_allclose(one.pos, many.pos[b], atol=1e-9)
+            np.testing.assert_allclose(one.tensions, many.tensions[b], atol=1e-7)
+            np.testing.assert_array_equal(one.taut, many.taut[b])
+        else:
+            assert one.reason == many.reason(b)
