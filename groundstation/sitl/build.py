@@ -31,11 +31,13 @@ def build_sim(
     param_dir: str | Path = FIRMWARE_DIR,
     seed: int = 0,
     fc_divider: int = 2,
+    drones: int = 3,
 ) -> SitlSim:
     """A :class:`SitlSim` for a mission (or the paper's team), optionally ``teams`` copies.
 
     ``model`` is ``"core"`` (the project's physics world with cables and payload) or ``"rigid"``
-    (independent rigid bodies, no cables: the stand-alone model).
+    (independent rigid bodies, no cables: the stand-alone model). Without a mission the team is
+    the paper's, of ``drones`` quadcopters.
     """
     env = wind = sensors = None
     yaw = None
@@ -50,7 +52,7 @@ def build_sim(
         yaw = np.full(team.n * teams, np.deg2rad(m.team.yaw_deg))
         pos = np.vstack([one + np.array([8.0 * k, 0.0]) for k in range(teams)])
     else:
-        team = paper_team(3)
+        team = paper_team(drones)
         pos = team_layout(team, teams)
     if teams > 1:
         team = team.tiled(teams)

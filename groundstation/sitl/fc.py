@@ -114,6 +114,17 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_BATTERY_STATUS),
 }
 
+SR_GROUPS = {
+    M.MAV_DATA_STREAM_RAW_SENSORS: "RAW_SENS",
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: "EXT_STAT",
+    M.MAV_DATA_STREAM_RAW_CONTROLLER: "RAW_CTRL",
+    M.MAV_DATA_STREAM_POSITION: "POSITION",
+    M.MAV_DATA_STREAM_EXTRA1: "EXTRA1",
+    M.MAV_DATA_STREAM_EXTRA2: "EXTRA2",
+    M.MAV_DATA_STREAM_EXTRA3: "EXTRA3",
+}
+"""REQUEST_DATA_STREAM group → the SRn_ parameter suffix of its default rate."""
+
 # world ENU/FLU <-> NED/FRD quaternions: q_ned = QA ⊗ q ⊗ QB (both 180° rotations)
 _S = math.sqrt(0.5)
 
@@ -246,6 +257,18 @@ class FlightController:
         # streams: per link, msgid -> [interval, next_due]
         self._streams: list[dict[int, list[float]]] = [{} for _ in range(n_links)]
         self._links_seen = [False] * n_links
+        for link in range(min(n_links, 2)):
+            self._default_streams(link, now)
+
+    def _default_streams(self, link: int, now: float) -> None:
+        """Stream rates of link ``link`` from its SRn_* parameters (ArduPilot's stream groups)."""
+        for group, name in SR_GROUPS.items():
+            rate = self.params.get(f"SR{link}_{name}", 0.0)
+            for mid in STREAM_GROUPS[group]:
+                if rate > 0:
+                    self._streams[link][mid] = [1.0 / min(rate, 400.0), now]
+                else:
+                    self._streams[link].pop(mid, None)
 
     # ------------------------------------------------------------------ helpers
     def _text(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> Outgoing:
@@ -382,7 +405,7 @@ class FlightController:
         p = self.params.by_name(name)
         assert p is not None
         return M.MAVLink_param_value_message(
-            p.name.encode(), p.value, p.ptype, len(self.params), index
+            p.name.encode(), p.value, p.ptype, len(self.params), index & 0xFFFF
         )
 
     def _on_param_request_list(self, link: int, msg, now: float) -> list[Outgoing]:
@@ -531,8 +554,14 @@ class FlightController:
         mid = int(msgid)
         if mid not in self._streamers or mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return M.MAV_RESULT_FAILED
-        if interval_us < 0 or interval_us == 0:
-            # -1 disables; 0 restores the default, which is off for every stream here
+        if interval_us == 0:
+            # 0 restores the default rate (from the link's SRn_ parameter)
+            self._streams[link].pop(mid, None)
+            for group, name in SR_GROUPS.items():
+                rate = self.params.get(f"SR{link}_{name}", 0.0)
+                if mid in STREAM_GROUPS[group] and rate > 0:
+                    self._streams[link][mid] = [1.0 / min(rate, 400.0), now]
+        elif interval_us < 0:
             self._streams[link].pop(mid, None)
         else:
             self._streams[link][mid] = [max(interval_us * 1e-6, 0.002), now]

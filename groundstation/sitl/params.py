@@ -83,11 +83,11 @@ DEFINITIONS: list[tuple[str, int, float]] = [
     ("BATT_MONITOR", INT8, 4),
     ("BATT_CAPACITY", INT32, 5000),
     ("BATT_LOW_VOLT", REAL32, 10.5),
-    ("SR0_RAW_SENS", INT16, 0),
-    ("SR0_EXT_STAT", INT16, 0),
-    ("SR0_POSITION", INT16, 0),
-    ("SR0_EXTRA1", INT16, 0),
-    ("SR0_EXTRA3", INT16, 0),
+    *[
+        (f"SR{k}_{g}", INT16, 0)
+        for k in (0, 1)
+        for g in ("RAW_SENS", "EXT_STAT", "RAW_CTRL", "POSITION", "EXTRA1", "EXTRA2", "EXTRA3")
+    ],
     *_paper_defs(),
     ("CSP_CTRL_HZ", REAL32, PaperGains().attitude_rate_hz),
     ("CSP_CASCADE", INT8, 1),

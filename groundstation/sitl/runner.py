@@ -51,6 +51,7 @@ class Endpoint(asyncio.DatagramProtocol):
         self.peers: dict[tuple, float] = {}
         self.rx_datagrams = 0
         self.tx_frames = 0
+        self.encode_errors = 0
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
@@ -84,7 +85,11 @@ class Endpoint(asyncio.DatagramProtocol):
     def send(self, o: Outgoing) -> None:
         if self.transport is None or not self.peers:
             return
-        data = self.encoder.encode(o.msg)
+        try:
+            data = self.encoder.encode(o.msg)
+        except Exception:  # a message we built badly must not stop the vehicle
+            self.encode_errors += 1
+            return
         now = time.monotonic()
         stale = [a for a, t in self.peers.items() if now - t > PEER_TIMEOUT]
         for a in stale:
