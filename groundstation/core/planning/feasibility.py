@@ -23,6 +23,8 @@ Definitions (all documented limits are :class:`SafetyLimits` fields):
   box, the ceiling and the floor. The floor is not checked for any body during samples flagged
   ``on_ground`` (take-off, landing: drones and payload start and end on the floor); there the
   payload is put on the floor when its equilibrium would be below it.
+- **cables and drones**: every other drone's cable (a segment) stays cable_clearance away from
+  drone i's rotor disc (distance from its centre minus its radius).
 - **geofence**: every drone cylinder and the payload sphere must lie inside the geofence box.
 - **limits**: ‖ẋ_id‖ ≤ max_speed, ‖ẍ_id‖ ≤ max_acceleration.
 
@@ -85,7 +87,7 @@ class Finding:
     severity: str
     """"error" or "warning"."""
     kind: str
-    """separation, reach, slack, thrust, tilt, clearance, floor, ceiling, geofence, speed,
+    """separation, reach, slack, thrust, tilt, clearance, cable, floor, ceiling, geofence, speed,
     acceleration."""
     message: str
     t: float | None = None
@@ -510,6 +512,39 @@ def check_samples(
                     f"cable of {drone(i)}", name, s, lim.cable_clearance, w, (i,)
                 ),
             )
+
+    # drones vs the other drones' cables (a cable through a rotor disc)
+    if n > 1:
+        seg_a = X[:, None, :, :]  # cable j starts at drone j ...
+        seg_d = np.where(finite_pay[:, None, None, None], pay_safe[:, None, None, :] - seg_a, 0.0)
+        rel = X[:, :, None, :] - seg_a  # (T, i, j, 3)
+        L2 = np.maximum(np.einsum("tijk,tijk->tij", seg_d, seg_d), 1e-12)
+        u = np.clip(np.einsum("tijk,tijk->tij", rel, seg_d) / L2, 0.0, 1.0)
+        gap = rel - u[..., None] * seg_d
+        dc = np.sqrt(np.einsum("tijk,tijk->tij", gap, gap)) - r[None, :, None]
+        dc = np.where(np.eye(n, dtype=bool)[None] | ~finite_pay[:, None, None], np.inf, dc)
+        dc = dc.reshape(T_, n * n)
+        track("drone / cables", dc)
+        _emit(
+            findings,
+            samples,
+            dc < lim.cable_clearance,
+            dc,
+            lambda k, w, s: Finding(
+                ERROR,
+                "cable",
+                f"{_where(samples, w)}: the cable of drone {ids[k % n]} "
+                + (
+                    f"passes {-s:.2f} m inside drone {ids[k // n]}'s rotor disc"
+                    if s < 0
+                    else f"passes only {s:.2f} m from drone {ids[k // n]} (needs "
+                    f"{lim.cable_clearance:.2f} m)"
+                ),
+                drones=(k // n, k % n),
+                value=s,
+                limit=lim.cable_clearance,
+            ),
+        )
 
     # floor (airborne only) and ceiling
     dfloor = X[..., 2] - 0.5 * h - env.floor_z

@@ -193,3 +193,14 @@ def test_obstacle_hit_by_drone_and_cable() -> None:
     msgs = [f.message for f in r.errors if f.drones == (0,) and f.obstacle == "tripod"]
     assert any("drone 1 passes" in m and "into obstacle 'tripod'" in m for m in msgs)
     assert any(m.startswith("goto at t=") and "cable of drone 1" in m for m in msgs)
+
+
+def test_drone_inside_another_cable() -> None:
+    # drone 3 sits 0.6 m below the leader, beside the leader's cable to the payload
+    g = np.array([[0, 0, 0], [1.0, 0.6, 0.0], [0.5, 0.3, -0.6]])
+    r = check_samples(cruise(g), paper_team(), Environment(), SafetyLimits(separation=0.6))
+    cab = [f for f in r.errors if f.kind == "cable"]
+    assert cab and (2, 0) in {f.drones for f in cab}
+    msg = next(f.message for f in cab if f.drones == (2, 0))
+    assert "the cable of drone 1 passes only 0.02 m from drone 3 (needs 0.05 m)" in msg
+    assert check_samples(cruise(F1), paper_team(), Environment(), SafetyLimits()).ok

@@ -34,9 +34,13 @@ def test_formation2_accepted_and_lifts_payload() -> None:
 def test_swap_rejected_midway() -> None:
     d = planner().request(10.0, {2: [1, -0.6, 0], 3: [1, 0.6, 0]}, 4.0)
     assert not d.accepted
-    assert d.reasons == [
+    assert d.reasons[0] == (
         "formation change at t=12.0 s: drones 2 and 3 come 0.00 m apart (limit 0.80 m)"
-    ]
+    )
+    # ... and each passes through the other's cable
+    rotor = "formation change at t=12.0 s: the cable of drone {} passes 0.20 m inside drone {}'s "
+    rotor += "rotor disc"
+    assert sorted(d.reasons[1:]) == [rotor.format(2, 3), rotor.format(3, 2)]
 
 
 def test_bad_requests() -> None:
