@@ -51,8 +51,8 @@ NY = 10
 Q_M, Q_CDA, Q_R = 0, 1, 2
 NQ = 3
 # scalars
-S_DT, S_G, S_RHO, S_K, S_C, S_FLOOR, S_CEIL, S_MU, S_CRASH, S_T = range(10)
-NS = 10
+S_DT, S_G, S_RHO, S_K, S_C, S_FLOOR, S_CEIL, S_MU, S_CRASH, S_T, S_SLACK = range(11)
+NS = 11
 # event kinds
 EV_DRONE, EV_PAYLOAD, EV_CABLE, EV_SLACK = 0, 1, 2, 3
 
@@ -130,10 +130,10 @@ def _wind(x, y, z, wc, gust, b, B, bspeed):
     return wx, wy, wz
 
 
-@njit(cache=True)
-def _floor_contact(vel, pos, half, floor, mu, dt):
+@njit(cache=True, inline="always")
+def _floor_contact(vel, z, half, floor, mu, dt):
     """Inelastic floor contact on a (3,) velocity (after the free update); returns (hit, v_in)."""
-    if pos[2] + vel[2] * dt >= floor + half:
+    if z + vel[2] * dt >= floor + half:
         return False, 0.0
     v_in = -vel[2]
     if v_in > 0.0:
@@ -165,9 +165,15 @@ def run_steps(
     gust,
     B,
     bspeed,
+    bu,
+    gp,
+    bp,
+    noise,
+    nstate,
     pairs,
     tension,
     taut,
+    slack_since,
     dforce,
     wind_out,
     coll,
@@ -177,7 +183,12 @@ def run_steps(
     ev_n,
     steps,
 ):
-    """Advance the world ``steps`` physics steps with the commands ``cmd`` (n, 4) held."""
+    """Advance the world up to ``steps`` physics steps with the commands ``cmd`` (n, 4) held.
+
+    Gusts and blower speeds are updated every nstate[2] steps from row nstate[0] of ``noise``
+    (nstate[1] counts down to the next update). Returns the steps done: fewer than asked when the
+    noise block runs out at an update (the caller refills it and calls again).
+    """
     n = X.shape[0]
     npay = Y.shape[0]
     nb = box_lo.shape[0]
@@ -195,7 +206,28 @@ def run_steps(
     c_ceil = nb
     c_floor = nb + 1
     c_drone = nb + 2
+    done = 0
+    ng = gust.shape[0] * 3
     for _ in range(steps):
+        if nstate[1] <= 0:
+            row = nstate[0]
+            if row >= noise.shape[0]:
+                return done
+            r = noise[row]
+            off = 0
+            if gp[0] != 0.0:
+                for b in range(gust.shape[0]):
+                    for k in range(3):
+                        gust[b, k] = gp[1] * gust[b, k] + r[3 * b + k] * gp[2 + k]
+                off = ng
+            for k in range(bu.shape[0]):
+                bu[k] = bp[k, 0] * bu[k] + bp[k, 1] * r[off + k]
+                phi = 0.5 * (1.0 + math.erf(bu[k] * 0.7071067811865476))
+                bspeed[k] = bp[k, 2] + bp[k, 3] * phi
+            nstate[0] = row + 1
+            nstate[1] = nstate[2]
+        nstate[1] -= 1
+        done += 1
         t = S[S_T]
         pf[:, :] = 0.0
         # --- cables -------------------------------------------------------------------------
@@ -220,8 +252,27 @@ def run_steps(
                 qx = qy = qz = 0.0
                 tension[i] = 0.0
                 is_taut = False
-            if taut[i] and not is_taut and X[i, X_CONTACT] == 0.0 and Y[j, Y_CONTACT] == 0.0:
-                _record(ev_f, ev_i, ev_n, t, EV_SLACK, i, -1, j, X[i, 0], X[i, 1], X[i, 2], 0.0)
+            # a slack event: taut → slack while both ends are airborne, lasting ≥ S_SLACK
+            if is_taut:
+                slack_since[i] = np.nan
+            elif taut[i] and X[i, X_CONTACT] == 0.0 and Y[j, Y_CONTACT] == 0.0:
+                slack_since[i] = t
+            elif slack_since[i] == slack_since[i] and t - slack_since[i] >= S[S_SLACK] - 1e-12:
+                _record(
+                    ev_f,
+                    ev_i,
+                    ev_n,
+                    slack_since[i],
+                    EV_SLACK,
+                    i,
+                    -1,
+                    j,
+                    X[i, 0],
+                    X[i, 1],
+                    X[i, 2],
+                    t - slack_since[i],
+                )
+                slack_since[i] = np.nan
             taut[i] = is_taut
             # force on drone i: T q; on its payload: -T q
             dforce[i, 0] = T * qx
@@ -270,7 +321,7 @@ def run_steps(
             v[1] += (f * uy + dforce[i, 1]) / m * dt
             v[2] += (f * uz + dforce[i, 2]) / m * dt
             half = 0.5 * P[i, P_H]
-            hit, v_in = _floor_contact(v, X[i, 0:3], half, floor, mu, dt)
+            hit, v_in = _floor_contact(v, X[i, 2], half, floor, mu, dt)
             if hit:
                 # the contact force belongs to the disturbance (all but the thrust)
                 dforce[i, 0] = m * (v[0] - v0x) / dt - f * ux
@@ -343,7 +394,7 @@ def run_steps(
             v[0] += (pf[j, 0] + kd * rx) / m * dt
             v[1] += (pf[j, 1] + kd * ry) / m * dt
             v[2] += (pf[j, 2] + kd * rz - m * g) / m * dt
-            hit, v_in = _floor_contact(v, Y[j, 0:3], Q[j, Q_R], floor, mu, dt)
+            hit, v_in = _floor_contact(v, Y[j, 2], Q[j, Q_R], floor, mu, dt)
             row = n + j
             if hit:
                 if coll[row, c_floor] == 0 and v_in > crash:
@@ -436,3 +487,4 @@ def run_steps(
                 )
             pair_coll[m_] = now
         S[S_T] = t + dt
+    return done

@@ -8,7 +8,8 @@ The wind at a point is w(x, t) = w_const + g_b(t) + Σ_k s_k(t) · P_k(x) · d_k
   ``gust_reference_speed`` (Dryden's frozen-turbulence airspeed; a hovering team sees the gusts
   the mean wind carries past it). Each body has its own gust (conservative: the drones of a team
   are pushed apart, not together). Gusts are updated exactly (discretised Gauss–Markov) at
-  ``update_hz`` and held between updates, so the per-physics-step cost is nil;
+  ``update_hz`` and held between updates (inside the physics kernel, from pre-drawn blocks of
+  normal deviates), so the per-physics-step cost is nil;
 - P_k is a blower's spatial profile: a product over axes of smoothsteps, 1 deeper than edge/2
   inside the box, 0 farther than edge/2 outside, 1/2 on the faces;
 - s_k(t) = s_min + (s_max − s_min) Φ(u_k(t)), u_k a unit Gauss–Markov process with time constant
@@ -89,7 +90,7 @@ def _smooth(u: float) -> float:
     return u * u * (3.0 - 2.0 * u)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def blower_profile(x: float, y: float, z: float, B: np.ndarray, k: int) -> float:
     """P_k(x) of blower row k of the packed array B."""
     e = B[k, 9]
@@ -142,6 +143,7 @@ class WindState:
         nb = len(c.blowers)
         self.u = self.rng.standard_normal(nb)
         self.speed = np.zeros(nb)
+        self._dt = None
         self._update_speed()
 
     def _update_speed(self) -> None:
@@ -149,18 +151,57 @@ class WindState:
             phi = 0.5 * (1.0 + math.erf(self.u[k] / math.sqrt(2.0)))
             self.speed[k] = b.speed_min + (b.speed_max - b.speed_min) * phi
 
-    def advance(self, dt: float) -> None:
-        """Advance gusts and blower speeds by dt (exact Gauss–Markov discretisation)."""
+    def _coefficients(self, dt: float) -> None:
         c = self.config
-        if c.gust_intensity > 0.0:
-            tau = c.gust_length_scale / max(c.gust_reference_speed, 1e-6)
-            a = math.exp(-dt / tau)
-            self.gust *= a
-            self.gust += self.rng.standard_normal(self.gust.shape) * (
-                self.sigma * math.sqrt(1.0 - a * a)
-            )
+        tau = c.gust_length_scale / max(c.gust_reference_speed, 1e-6)
+        self._a = math.exp(-dt / tau)
+        self._b = self.sigma * math.sqrt(1.0 - self._a * self._a)
+        taus = np.array([b.fluctuation_time for b in c.blowers])
+        self._ua = np.exp(-dt / taus)
+        self._ub = np.sqrt(1.0 - self._ua * self._ua)
+        self._lo = np.array([b.speed_min for b in c.blowers])
+        self._span = np.array([b.speed_max - b.speed_min for b in c.blowers])
+        self._dt = dt
+
+    def kernel_arrays(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(gp, bp) for the physics kernel's in-loop update: gp = (on, a, b_x, b_y, b_z),
+        bp (nb, 4) = (a_u, b_u, s_min, span) per blower. Same arithmetic as :meth:`advance`."""
+        self._coefficients(dt)
+        on = 1.0 if self.config.gust_intensity > 0.0 else 0.0
+        gp = np.array([on, self._a, *self._b])
+        bp = np.stack([self._ua, self._ub, self._lo, self._span], axis=1).reshape(-1, 4)
+        return gp, np.ascontiguousarray(bp)
+
+    def draw_block(self, rows: int = 64) -> np.ndarray:
+        """Normal deviates for ``rows`` updates, (rows, m) as :meth:`advance` consumes them."""
+        m = (self.gust.size if self.config.gust_intensity > 0.0 else 0) + self.u.size
+        return self.rng.standard_normal((rows, m))
+
+    def advance(self, dt: float) -> None:
+        """Advance gusts and blower speeds by dt (exact Gauss–Markov discretisation).
+
+        Normal deviates are drawn in blocks of 64 updates (same stream for a seed and dt).
+        """
+        if getattr(self, "_dt", None) != dt:
+            self._coefficients(dt)
+            self._block = np.zeros((0, 0))
+            self._bi = 0
+        gust_on = self.config.gust_intensity > 0.0
+        m = (self.gust.size if gust_on else 0) + self.u.size
+        if m == 0:
+            return
+        if self._bi >= self._block.shape[0]:
+            self._block = self.draw_block(64)
+            self._bi = 0
+        r = self._block[self._bi]
+        self._bi += 1
+        if gust_on:
+            k = self.gust.size
+            self.gust *= self._a
+            self.gust += r[:k].reshape(self.gust.shape) * self._b
+            r = r[k:]
         if self.u.size:
-            taus = np.array([b.fluctuation_time for b in c.blowers])
-            a = np.exp(-dt / taus)
-            self.u = a * self.u + np.sqrt(1.0 - a * a) * self.rng.standard_normal(self.u.size)
-            self._update_speed()
+            self.u = self._ua * self.u + self._ub * r
+            for k in range(self.u.size):
+                phi = 0.5 * (1.0 + math.erf(self.u[k] * 0.7071067811865476))
+                self.speed[k] = self._lo[k] + self._span[k] * phi

@@ -36,6 +36,9 @@ class ContactConfig:
     """Coulomb friction coefficient with the floor."""
     crash_speed: float = 2.0
     """A floor impact faster than this (m/s, vertical) is a collision event (a crash)."""
+    min_slack_time: float = 0.02
+    """A cable must stay slack (both ends airborne) this long, s, to make a slack event; the
+    spring mode's brief unloadings when a cable snaps taut are not reported."""
 
 
 @dataclass(frozen=True)
@@ -59,12 +62,15 @@ class CollisionEvent:
 
 @dataclass(frozen=True)
 class SlackEvent:
-    """A cable went slack while its drone and payload were both airborne."""
+    """A cable went slack while its drone and payload were both airborne (and stayed slack at
+    least ``ContactConfig.min_slack_time``)."""
 
     t: float
+    """When it went slack."""
     drone: int
     payload: int
     position: tuple[float, float, float]
+    """The drone's position when the event was recorded."""
 
 
 def _team_pairs(payload_of: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -129,6 +135,7 @@ class World:
         S[K.S_CEIL] = np.inf if self.env.ceiling_z is None else self.env.ceiling_z
         S[K.S_MU] = self.contact.friction
         S[K.S_CRASH] = self.contact.crash_speed
+        S[K.S_SLACK] = self.contact.min_slack_time
         self._S = S
         self._wind = WindState(self.wind_config, n + p, seed=self.seed)
         self._wconst = np.asarray(self.wind_config.constant, dtype=float)
@@ -188,6 +195,7 @@ class World:
         self._S[K.S_T] = 0.0
         self._tension = np.zeros(n)
         self._taut = np.zeros(n, dtype=np.bool_)
+        self._slack_since = np.full(n, np.nan)
         self._dforce = np.zeros((n, 3))
         self._wind_out = np.zeros((n + p, 3))
         nb = len(self.env.boxes)
@@ -201,7 +209,10 @@ class World:
         self.slack_events: list[SlackEvent] = []
         self._cmd[:] = 0.0
         self._wind.reset(self.seed if seed is None else seed)
-        self._to_gust = self._gust_steps
+        self._gp, self._bp = self._wind.kernel_arrays(self._gust_steps * self.dt)
+        self._noise = self._wind.draw_block(64)
+        # [row of the noise block, steps to the next wind update, steps between updates]
+        self._nstate = np.array([0, self._gust_steps, self._gust_steps], dtype=np.int64)
         # initialise tensions, taut flags and the disturbance read-out without moving anything
         self._refresh_cables()
         ext = np.linalg.norm(Y[self._pof, 0:3] - X[:, 0:3], axis=1) - self.team.cable_length
@@ -231,20 +242,19 @@ class World:
         cmd[:, 0] = thrust_cmd
         cmd[:, 1:4] = torque_cmd
         left = int(steps)
+        ws = self._wind
         while left > 0:
-            chunk = min(left, self._to_gust)
-            K.run_steps(
+            done = K.run_steps(
                 self._X, self._P, self._pof, self._Y, self._Q, cmd, self._S,
-                self._box_lo, self._box_hi, self._wconst, self._wind.gust, self._wind.blowers,
-                self._wind.speed, self._pairs, self._tension, self._taut, self._dforce,
-                self._wind_out, self._coll, self._pair_coll, self._ev_f, self._ev_i, self._ev_n,
-                chunk,
+                self._box_lo, self._box_hi, self._wconst, ws.gust, ws.blowers, ws.speed, ws.u,
+                self._gp, self._bp, self._noise, self._nstate, self._pairs, self._tension,
+                self._taut, self._slack_since, self._dforce, self._wind_out, self._coll,
+                self._pair_coll, self._ev_f, self._ev_i, self._ev_n, left,
             )  # fmt: skip
-            left -= chunk
-            self._to_gust -= chunk
-            if self._to_gust <= 0:
-                self._wind.advance(self._gust_steps * self.dt)
-                self._to_gust = self._gust_steps
+            left -= done
+            if left > 0:  # the noise block ran out at a wind update
+                self._noise = ws.draw_block(64)
+                self._nstate[0] = 0
         if self._ev_n[0] > self._events_read:
             self._collect_events()
 
