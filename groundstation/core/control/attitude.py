@@ -126,7 +126,7 @@ class TorqueObserver:
         self.W6 = self.W0**2
         self.x = np.zeros((n, 3, 2))
         self._y_prev = np.zeros((n, 3))
-        self._cache: tuple[float, Array] | None = None
+        self._cache: dict[int, Array] = {}
 
     @property
     def error_matrix(self) -> Array:
@@ -146,15 +146,20 @@ class TorqueObserver:
         self._y_prev = y.copy()
 
     def _discrete(self, dt: float) -> Array:
-        if self._cache is not None and self._cache[0] == dt:
-            return self._cache[1]
+        # Loop periods repeat (to float noise): key the exact discretisation on dt in ns.
+        key = round(dt * 1e9)
+        E = self._cache.get(key)
+        if E is not None:
+            return E
         M = np.zeros((5, 5))
         M[:2, :2] = self.error_matrix
         M[0, 2] = 1.0  # input u
         M[0, 3], M[1, 3] = self.W5, self.W6  # measured rate y
         M[3, 4] = 1.0  # y' = constant slope
         E = expm(M * dt)[:2, :]
-        self._cache = (dt, E)
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = E
         return E
 
     def update(self, dt: float, euler_rate: ArrayLike, u: ArrayLike) -> Array:

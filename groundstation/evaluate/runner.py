@@ -1,0 +1,210 @@
+"""Fast-time closed loop: a mission's references, a controller, sensors and the physics world.
+
+The loop is event driven on the physics step grid (dt = 1 ms by default): the world advances in
+one call to the next force-loop tick (400 Hz), attitude-loop tick (200 Hz) or sensor sample, so
+Python runs per loop tick and the compiled kernel runs the physics steps in between. Rates are the
+controller's own (``force_rate_hz``, ``attitude_rate_hz``); each loop is given the time since it
+last ran as its ``dt``. Nothing here reads a clock except the injected ``clock``, used only to
+report ``wall_seconds`` of the simulation loop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from groundstation.core.control import make_controller
+from groundstation.core.control.types import AttitudeCommand, NavState
+from groundstation.core.physics.world import World
+from groundstation.core.planning.reference import CompiledPlan, compile_plan
+from groundstation.evaluate.estimator import TeamNavigation
+from groundstation.evaluate.log import FlightLog, LogRecorder
+from groundstation.evaluate.metrics import FlightMetrics, compute_metrics
+
+ProgressFn = Callable[[float, float], None]
+"""progress(sim_t, sim_total), called about once per simulated second."""
+
+
+@dataclass
+class RunConfig:
+    controller: str = "paper"
+    seed: int = 0
+    dt: float = 0.001
+    log_rate_hz: float = 200.0
+    clearance_rate_hz: float = 5.0
+    settle_after_s: float = 2.0
+    """Simulated time after the plan ends (drones disarmed on the floor)."""
+    perfect_navigation: bool = False
+    """Feed the controllers the world's truth instead of the estimator (for diagnosis)."""
+
+
+@dataclass
+class RunResult:
+    metrics: FlightMetrics
+    log: FlightLog
+    plan: CompiledPlan
+    window: tuple[float, float]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def run_mission(
+    mission: Any,
+    config: RunConfig | None = None,
+    *,
+    progress: ProgressFn | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+    mission_name: str = "",
+) -> RunResult:
+    """Fly ``mission`` (a :class:`groundstation.mission.schema.Mission`) in fast time."""
+    cfg = config or RunConfig()
+    team = mission.team_params()
+    plan = compile_plan(mission)
+    controller = make_controller(
+        cfg.controller, team, mission.paper_gains(), mission.cascade_gains()
+    )
+    world = World(team, mission.environment(), mission.wind(), dt=cfg.dt, seed=cfg.seed)
+    ref0 = plan.sample(0.0)
+    payload0 = np.array(plan.payload_start, dtype=float).reshape(1, 3)
+    payload0[0, 2] = world.env.floor_z + float(team.payload_radius[0])
+    world.reset(ref0.pos[:, :2], yaw=plan.yaw, payload_pos=payload0)
+    nav_src = TeamNavigation(world, mission, seed=cfg.seed, perfect=cfg.perfect_navigation)
+
+    dt = cfg.dt
+    total_s = plan.duration + cfg.settle_after_s
+    total_steps = int(math.ceil(total_s / dt))
+    per_force = 1.0 / (controller.force_rate_hz * dt)
+    per_att = 1.0 / (controller.attitude_rate_hz * dt)
+    per_log = max(1, round(1.0 / (cfg.log_rate_hz * dt)))
+    per_clr = max(1, round(1.0 / (cfg.clearance_rate_hz * dt)))
+    window = (plan.takeoff_end, plan.landing_start)
+
+    n, p = team.n, team.n_payloads
+    rec = LogRecorder(total_steps // per_log + 2, n, p, list(plan.ids))
+    nav = nav_src.update(0.0)
+    controller.reset(nav)
+    cmd = AttitudeCommand(thrust=np.zeros(n), euler=np.zeros((n, 3)))
+    tau = np.zeros((n, 3))
+    armed = True
+    j_force = j_att = 0
+    next_force = next_att = 0
+    last_force_t = last_att_t = 0.0
+    min_payload_clr = math.inf
+    next_progress = 0.0
+    k = 0
+    t0_wall = clock()
+    while k < total_steps:
+        t = k * dt
+        if k >= next_force or k >= next_att:
+            nav = nav_src.update(t)
+        if k >= next_force:
+            if armed and t >= plan.duration:
+                armed = False  # the plan is over: motors off on the floor
+            if armed:
+                ref = plan.sample(t)
+                cmd = controller.force_step(t - last_force_t if j_force else 0.0, nav, ref)
+            else:
+                cmd = AttitudeCommand(thrust=np.zeros(n), euler=nav.euler.copy())
+            last_force_t = t
+            j_force += 1
+            next_force = int(math.ceil(j_force * per_force - 1e-9))
+        if k >= next_att:
+            if armed:
+                tau = controller.attitude_step(t - last_att_t if j_att else 0.0, nav, cmd)
+            else:
+                tau = np.zeros((n, 3))
+            last_att_t = t
+            j_att += 1
+            next_att = int(math.ceil(j_att * per_att - 1e-9))
+        if k % per_log == 0:
+            _record(rec, t, plan, world, nav, cmd, controller)
+        if k % per_clr == 0 and window[0] <= t <= window[1]:
+            min_payload_clr = min(min_payload_clr, _payload_clearance(world))
+        if progress is not None and t >= next_progress:
+            progress(t, total_s)
+            next_progress += 1.0
+        # advance to the next event on the step grid
+        nxt = min(next_force, next_att, nav_src.next_step(k), total_steps)
+        nxt = min(nxt, (k // per_log + 1) * per_log)
+        steps = max(1, nxt - k)
+        world.step(cmd.thrust, tau, steps)
+        k += steps
+    wall = clock() - t0_wall
+    if progress is not None:
+        progress(total_s, total_s)
+
+    log = rec.finish()
+    collisions = [_collision_dict(c, plan.ids) for c in world.collisions]
+    slack_in_flight = [s for s in world.slack_events if window[0] <= s.t <= window[1]]
+    metrics = compute_metrics(
+        log,
+        controller=cfg.controller,
+        seed=cfg.seed,
+        window=window,
+        holds=[h for h in plan.stationary_intervals() if h[0] >= window[0] and h[1] <= window[1]],
+        f_max=team.f_max,
+        wall_seconds=wall,
+        collisions=collisions,
+        slack_events=len(slack_in_flight),
+        payload_min_clearance=None if math.isinf(min_payload_clr) else float(min_payload_clr),
+        mission=mission_name,
+    )
+    return RunResult(metrics=metrics, log=log, plan=plan, window=window)
+
+
+def _record(
+    rec: LogRecorder,
+    t: float,
+    plan: CompiledPlan,
+    world: World,
+    nav: NavState,
+    cmd: AttitudeCommand,
+    controller: Any,
+) -> None:
+    ref = plan.sample(t)
+    wind = world.wind_drones
+    rec.record(
+        t=t,
+        ref_pos=ref.pos,
+        ref_vel=ref.vel,
+        pos=world.drone_pos,
+        est_pos=nav.pos,
+        euler=world.drone_euler,
+        euler_cmd=cmd.euler,
+        thrust_cmd=cmd.thrust,
+        payload_pos=world.payload_pos,
+        tension=world.tension,
+        force_dist_est=controller.force_disturbance(),
+        force_dist_true=world.true_force_disturbance(),
+        torque_dist_est=controller.torque_disturbance(),
+        wind_speed=np.linalg.norm(wind, axis=-1),
+    )
+
+
+def _payload_clearance(world: World) -> float:
+    """Payload clearance against obstacles, ceiling and floor while flying."""
+    c = world.clearances()
+    vals = [v for (body, _obs), v in c.minima.items() if body == "payload"]
+    return min(vals) if vals else math.inf
+
+
+def _collision_dict(c: Any, ids: list[int]) -> dict[str, object]:
+    who = f"{c.body} {ids[c.index]}" if c.body in ("drone", "cable") else f"{c.body} {c.index}"
+    other = f" {ids[c.other]}" if c.obstacle == "drone" and c.other >= 0 else ""
+    return {
+        "t": round(c.t, 3),
+        "body": c.body,
+        "index": c.index,
+        "obstacle": c.obstacle,
+        "position": [round(v, 3) for v in c.position],
+        "depth": round(c.depth, 4),
+        "message": f"t={c.t:.2f} s: {who} hits {c.obstacle}{other} at "
+        f"({c.position[0]:.2f}, {c.position[1]:.2f}, {c.position[2]:.2f}), depth {c.depth:.3f} m",
+    }
+
+
+__all__ = ["RunConfig", "RunResult", "run_mission"]
