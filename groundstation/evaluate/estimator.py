@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from groundstation.core.control.types import NavState
 from groundstation.core.physics.sensors import (
     Ahrs,

@@ -76,7 +76,7 @@ def run_mission(
 
     dt = cfg.dt
     total_s = plan.duration + cfg.settle_after_s
-    total_steps = int(math.ceil(total_s / dt))
+    total_steps = math.ceil(total_s / dt)
     per_force = 1.0 / (controller.force_rate_hz * dt)
     per_att = 1.0 / (controller.attitude_rate_hz * dt)
     per_log = max(1, round(1.0 / (cfg.log_rate_hz * dt)))
@@ -111,7 +111,7 @@ def run_mission(
                 cmd = AttitudeCommand(thrust=np.zeros(n), euler=nav.euler.copy())
             last_force_t = t
             j_force += 1
-            next_force = int(math.ceil(j_force * per_force - 1e-9))
+            next_force = math.ceil(j_force * per_force - 1e-9)
         if k >= next_att:
             if armed:
                 tau = controller.attitude_step(t - last_att_t if j_att else 0.0, nav, cmd)
@@ -119,7 +119,7 @@ def run_mission(
                 tau = np.zeros((n, 3))
             last_att_t = t
             j_att += 1
-            next_att = int(math.ceil(j_att * per_att - 1e-9))
+            next_att = math.ceil(j_att * per_att - 1e-9)
         if k % per_log == 0:
             _record(rec, t, plan, world, nav, cmd, controller)
         if k % per_clr == 0 and window[0] <= t <= window[1]:
