@@ -52,6 +52,7 @@ class TeamNavigation:
             from groundstation.core.estimation import NavEstimator
 
             self._estimator = NavEstimator(n)
+            self._estimator.reset(world.drone_pos, yaw=world.drone_euler[:, 2])
 
     def next_step(self, k: int) -> int:
         """The next physics step at which a sensor must be sampled (after step k)."""
@@ -77,10 +78,10 @@ class TeamNavigation:
         euler = self.ahrs.sample(quat)
         sample = self.mocap.update(t, w.drone_pos, quat, w.payload_pos)
         est = self._estimator
-        est.predict(t, imu.accel, euler, imu.gyro)
+        est.predict(dt, imu.accel, imu.gyro, euler)
         if sample is not None:
-            est.correct_mocap(sample.t, sample.drone_pos, sample.drone_yaw, sample.drone_valid)
-        return est.nav_state()
+            est.update(sample)
+        return est.nav()
 
 
 __all__ = ["TeamNavigation", "mocap_config"]

@@ -1,0 +1,30 @@
+# One command to set up and run the simulated stack, one to run the tests.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+MISSION ?= mission_files/paper_exp1_dynamic_formation.yaml
+
+.PHONY: demo test setup lint bench clean
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $@
+
+setup: $(VENV)/.installed
+
+demo: setup  ## fly the paper's experiment 1 in fast time and write metrics and plots to out/
+	$(VENV)/bin/groundstation evaluate $(MISSION) --out out/$(notdir $(basename $(MISSION)))
+
+test: setup  ## the test command CI runs (fast subset; slow/soak/bench markers excluded)
+	$(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check groundstation tests bench
+	$(VENV)/bin/ruff format --check groundstation tests bench
+
+bench: setup  ## benchmarks (not part of pass/fail)
+	for b in bench/bench_*.py; do $(PY) $$b; done
+
+clean:
+	rm -rf out .pytest_cache .ruff_cache
