@@ -488,3 +488,40 @@ def run_steps(
             pair_coll[m_] = now
         S[S_T] = t + dt
     return done
+
+
+# --- packed entry point: three flat buffers instead of ~30 arrays (call overhead ~1 µs) ------
+
+FLOATS = (
+    ("X", 2), ("P", 2), ("Y", 2), ("Q", 2), ("cmd", 2), ("S", 1), ("box_lo", 2), ("box_hi", 2),
+    ("wc", 1), ("gust", 2), ("B", 2), ("bspeed", 1), ("bu", 1), ("gp", 1), ("bp", 2),
+    ("noise", 2), ("tension", 1), ("slack_since", 1), ("dforce", 2), ("wind_out", 2), ("ev_f", 2),
+)  # fmt: skip
+INTS = (("pof", 1), ("nstate", 1), ("pairs", 2), ("ev_i", 2), ("ev_n", 1))
+INT8S = (("taut", 1), ("coll", 2), ("pair_coll", 1))
+
+
+@njit(cache=True, inline="always")
+def _v2(buf, L, k):
+    o = L[k, 0]
+    return buf[o : o + L[k, 1] * L[k, 2]].reshape((L[k, 1], L[k, 2]))
+
+
+@njit(cache=True, inline="always")
+def _v1(buf, L, k):
+    o = L[k, 0]
+    return buf[o : o + L[k, 1]]
+
+
+@njit(cache=True)
+def run_packed(F, IB, C, L, steps):
+    """:func:`run_steps` on views of the flat buffers F (float64), IB (int64), C (int8); row k of
+    L = (offset, rows, cols) of the k-th array of FLOATS + INTS + INT8S."""
+    return run_steps(
+        _v2(F, L, 0), _v2(F, L, 1), _v1(IB, L, 21), _v2(F, L, 2), _v2(F, L, 3), _v2(F, L, 4),
+        _v1(F, L, 5), _v2(F, L, 6), _v2(F, L, 7), _v1(F, L, 8), _v2(F, L, 9), _v2(F, L, 10),
+        _v1(F, L, 11), _v1(F, L, 12), _v1(F, L, 13), _v2(F, L, 14), _v2(F, L, 15),
+        _v1(IB, L, 22), _v2(IB, L, 23), _v1(F, L, 16), _v1(C, L, 26), _v1(F, L, 17),
+        _v2(F, L, 18), _v2(F, L, 19), _v2(C, L, 27), _v1(C, L, 28), _v2(F, L, 20),
+        _v2(IB, L, 24), _v1(IB, L, 25), steps,
+    )  # fmt: skip

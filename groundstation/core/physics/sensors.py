@@ -21,6 +21,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames
@@ -28,12 +29,36 @@ from groundstation.core import frames
 Array = NDArray[np.float64]
 
 
-def _small_rotation_quat(rotvec: Array) -> Array:
-    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    with np.errstate(invalid="ignore", divide="ignore"):
-        axis = np.where(angle > 1e-15, rotvec / np.where(angle > 0, angle, 1.0), 0.0)
-    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+@njit(cache=True)
+def _mocap_kernel(pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok):
+    """One mocap frame: Gilbert dropouts, position noise, small-rotation attitude noise."""
+    n = pos.shape[0]
+    p = pay.shape[0]
+    if p_enter > 0.0:
+        for b in range(n + p):
+            lost[b] = (u[b] >= p_exit) if lost[b] else (u[b] < p_enter)
+    for i in range(n):
+        ok[i] = not lost[i]
+        if not ok[i]:
+            pos_m[i, :] = np.nan
+            quat_m[i, :] = np.nan
+            continue
+        for k in range(3):
+            pos_m[i, k] = pos[i, k] + r[6 * i + k] * sp
+        vx, vy, vz = r[6 * i + 3] * sa, r[6 * i + 4] * sa, r[6 * i + 5] * sa
+        ang = math.sqrt(vx * vx + vy * vy + vz * vz)
+        dw = math.cos(0.5 * ang)
+        sk = math.sin(0.5 * ang) / ang if ang > 1e-15 else 0.5
+        dx, dy, dz = vx * sk, vy * sk, vz * sk
+        qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        quat_m[i, 0] = qw * dw - qx * dx - qy * dy - qz * dz
+        quat_m[i, 1] = qw * dx + qx * dw + qy * dz - qz * dy
+        quat_m[i, 2] = qw * dy - qx * dz + qy * dw + qz * dx
+        quat_m[i, 3] = qw * dz + qx * dy - qy * dx + qz * dw
+    for j in range(p):
+        ok[n + j] = not lost[n + j]
+        for k in range(3):
+            pay_m[j, k] = pay[j, k] + r[6 * n + 3 * j + k] * sp if ok[n + j] else np.nan
 
 
 @dataclass(frozen=True)
@@ -88,6 +113,9 @@ class Mocap:
         self._k = 0
         self._queue: deque[MocapSample] = deque()
         self._lost = np.zeros(self.n + self.p, dtype=bool)
+        self._u = np.zeros((0, self.n + self.p))
+        self._r = np.zeros((0, 6 * self.n + 3 * self.p))
+        self._row = 0
         c = self.config
         if c.dropout_prob > 0.0:
             self._p_exit = 1.0 / max(c.dropout_burst, 1.0)
@@ -101,26 +129,24 @@ class Mocap:
 
     def _sample(self, t: float, pos: Array, quat: Array, payload_pos: Array | None) -> MocapSample:
         c = self.config
-        rng = self.rng
         n, p = self.n, self.p
-        if self._p_enter > 0.0:
-            u = rng.random(n + p)
-            self._lost = np.where(self._lost, u >= self._p_exit, u < self._p_enter)
-        pos_m = pos + rng.standard_normal((n, 3)) * c.pos_noise
-        dq = _small_rotation_quat(rng.standard_normal((n, 3)) * c.att_noise)
-        quat_m = frames.quat_mul(quat, dq)
-        valid = ~self._lost[:n]
-        pos_m[~valid] = np.nan
-        quat_m[~valid] = np.nan
-        if p:
-            pay = np.asarray(payload_pos, dtype=float).reshape(p, 3)
-            pay_m = pay + rng.standard_normal((p, 3)) * c.pos_noise
-            pvalid = ~self._lost[n:]
-            pay_m[~pvalid] = np.nan
-        else:
-            pay_m = np.zeros((0, 3))
-            pvalid = np.zeros(0, dtype=bool)
-        return MocapSample(t, t + c.latency, pos_m, quat_m, valid, pay_m, pvalid)
+        if self._row >= self._u.shape[0]:
+            self._u = self.rng.random((64, n + p))
+            self._r = self.rng.standard_normal((64, 6 * n + 3 * p))
+            self._row = 0
+        k = self._row
+        self._row += 1
+        pos_m = np.empty((n, 3))
+        quat_m = np.empty((n, 4))
+        pay_m = np.empty((p, 3))
+        valid = np.empty(n + p, dtype=np.bool_)
+        pay = np.zeros((p, 3)) if payload_pos is None else np.asarray(payload_pos, float)
+        _mocap_kernel(
+            np.asarray(pos, float), np.asarray(quat, float), pay.reshape(p, 3), self._lost,
+            self._u[k], self._r[k], c.pos_noise, c.att_noise, self._p_enter, self._p_exit,
+            pos_m, quat_m, pay_m, valid,
+        )  # fmt: skip
+        return MocapSample(t, t + c.latency, pos_m, quat_m, valid[:n], pay_m, valid[n:])
 
     def update(
         self,
@@ -247,6 +273,44 @@ class Ahrs:
         return eta
 
 
+@njit(cache=True)
+def _imu_ahrs_kernel(X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, eta):
+    """IMU (gyro, specific force) and AHRS angles of every drone from the packed world state X
+    (columns as in ``_kernel``: quat 6:10, omega 10:13, acc 17:20); r: 15 normals per drone."""
+    g = 9.80665
+    for i in range(X.shape[0]):
+        qw, qx, qy, qz = X[i, 6], X[i, 7], X[i, 8], X[i, 9]
+        fx, fy, fz = X[i, 17], X[i, 18], X[i, 19] + g
+        # Rᵀ f
+        r00 = 1 - 2 * (qy * qy + qz * qz)
+        r01 = 2 * (qx * qy - qw * qz)
+        r02 = 2 * (qx * qz + qw * qy)
+        r10 = 2 * (qx * qy + qw * qz)
+        r11 = 1 - 2 * (qx * qx + qz * qz)
+        r12 = 2 * (qy * qz - qw * qx)
+        r20 = 2 * (qx * qz - qw * qy)
+        r21 = 2 * (qy * qz + qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        fb0 = r00 * fx + r10 * fy + r20 * fz
+        fb1 = r01 * fx + r11 * fy + r21 * fz
+        fb2 = r02 * fx + r12 * fy + r22 * fz
+        b = 15 * i
+        for k in range(3):
+            gb[i, k] += r[b + k] * gw * sq
+            ab[i, k] += r[b + 3 + k] * aw * sq
+            gyro[i, k] = X[i, 10 + k] + gb[i, k] + r[b + 6 + k] * gn
+        accel[i, 0] = fb0 + ab[i, 0] + r[b + 9] * an
+        accel[i, 1] = fb1 + ab[i, 1] + r[b + 10] * an
+        accel[i, 2] = fb2 + ab[i, 2] + r[b + 11] * an
+        phi = math.atan2(r21, r22)
+        th = -math.asin(min(1.0, max(-1.0, r20)))
+        psi = math.atan2(r10, r00)
+        eta[i, 0] = phi + off[i, 0] + r[b + 12] * ahn
+        eta[i, 1] = th + off[i, 1] + r[b + 13] * ahn
+        e = psi + off[i, 2] + r[b + 14] * ahn
+        eta[i, 2] = math.pi - ((math.pi - e) % (2.0 * math.pi))
+
+
 @dataclass(frozen=True)
 class SensorConfig:
     mocap: MocapConfig = MocapConfig()
@@ -274,15 +338,34 @@ class SensorSuite:
         self.imu = Imu(self.config.imu, n, seed=int(s2.generate_state(1)[0]))
         self.ahrs = Ahrs(self.config.ahrs, n, seed=int(s3.generate_state(1)[0]))
         self._last_t: float | None = None
+        self._block = np.zeros((0, 15 * n))
+        self._row = 0
 
     def poll(self) -> SensorReadings:
-        """IMU and AHRS now; the mocap sample delivered now, if any. Call every control step."""
+        """IMU and AHRS now; the mocap sample delivered now, if any. Call every control step.
+
+        The IMU and AHRS models are those of :class:`Imu` and :class:`Ahrs` (same biases and
+        offsets), evaluated by one numba kernel from pre-drawn blocks of normal deviates.
+        """
         w = self.world
         t = w.t
         dt = w.dt if self._last_t is None else t - self._last_t
         self._last_t = t
-        quat = w.drone_quat
-        imu = self.imu.sample(dt, w.drone_acc, quat, w.drone_omega)
-        ahrs = self.ahrs.sample(quat)
-        mc = self.mocap.update(t, w.drone_pos, quat, w.payload_pos)
-        return SensorReadings(t, imu, ahrs, mc)
+        if self._row >= self._block.shape[0]:
+            self._block = self.imu.rng.standard_normal((64, 15 * w.n))
+            self._row = 0
+        r = self._block[self._row]
+        self._row += 1
+        ic, ac = self.imu.config, self.ahrs.config
+        n = w.n
+        gyro, accel, eta = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        X = w._X
+        _imu_ahrs_kernel(
+            X, r, math.sqrt(max(dt, 0.0)), ic.gyro_noise, ic.accel_noise, ic.gyro_bias_walk,
+            ic.accel_bias_walk, ac.noise, self.imu.gyro_bias, self.imu.accel_bias,
+            self.ahrs.offset, gyro, accel, eta,
+        )  # fmt: skip
+        mc = None
+        if t + 1e-9 >= self.mocap._next or self.mocap._queue:
+            mc = self.mocap.update(t, X[:, 0:3], X[:, 6:10], w._Y[:, 0:3])
+        return SensorReadings(t, ImuSample(gyro, accel), eta, mc)

@@ -201,7 +201,7 @@ class WindState:
             self.gust += r[:k].reshape(self.gust.shape) * self._b
             r = r[k:]
         if self.u.size:
-            self.u = self._ua * self.u + self._ub * r
+            self.u[:] = self._ua * self.u + self._ub * r
             for k in range(self.u.size):
                 phi = 0.5 * (1.0 + math.erf(self.u[k] * 0.7071067811865476))
                 self.speed[k] = self._lo[k] + self._span[k] * phi

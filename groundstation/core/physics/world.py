@@ -222,6 +222,59 @@ class World:
                 f"cable {i} starts stretched {ext[i]:.3f} m beyond its length "
                 f"(tension {self.team.cable.stiffness * ext[i]:.0f} N): place the payload closer"
             )
+        self._pack()
+
+    def _pack(self) -> None:
+        """Copy the kernel's arrays into three flat buffers and rebind them as views."""
+        ws = self._wind
+        src = {
+            "X": self._X, "P": self._P, "Y": self._Y, "Q": self._Q, "cmd": self._cmd,
+            "S": self._S, "box_lo": self._box_lo, "box_hi": self._box_hi, "wc": self._wconst,
+            "gust": ws.gust, "B": ws.blowers, "bspeed": ws.speed, "bu": ws.u, "gp": self._gp,
+            "bp": self._bp, "noise": self._noise, "tension": self._tension,
+            "slack_since": self._slack_since, "dforce": self._dforce, "wind_out": self._wind_out,
+            "ev_f": self._ev_f, "pof": self._pof, "nstate": self._nstate, "pairs": self._pairs,
+            "ev_i": self._ev_i, "ev_n": self._ev_n, "taut": self._taut, "coll": self._coll,
+            "pair_coll": self._pair_coll,
+        }  # fmt: skip
+        layout = []
+        bufs = []
+        views: dict[str, np.ndarray] = {}
+        for order, dtype in ((K.FLOATS, np.float64), (K.INTS, np.int64), (K.INT8S, np.int8)):
+            size = sum(int(np.asarray(src[name]).size) for name, _ in order)
+            buf = np.zeros(max(size, 1), dtype=dtype)
+            off = 0
+            for name, ndim in order:
+                a = np.asarray(src[name])
+                rows = a.shape[0] if a.ndim else 1
+                cols = a.shape[1] if ndim == 2 else 1
+                v = buf[off : off + rows * cols]
+                v[:] = a.reshape(-1)
+                views[name] = v.reshape(rows, cols) if ndim == 2 else v
+                layout.append((off, rows, cols))
+                off += rows * cols
+            bufs.append(buf)
+        self._F, self._I, self._C = bufs
+        self._L = np.array(layout, dtype=np.int64)
+        v = views
+        self._X, self._P, self._Y, self._Q, self._cmd = v["X"], v["P"], v["Y"], v["Q"], v["cmd"]
+        self._S, self._box_lo, self._box_hi, self._wconst = (
+            v["S"],
+            v["box_lo"],
+            v["box_hi"],
+            v["wc"],
+        )
+        ws.gust, ws.blowers, ws.speed, ws.u = v["gust"], v["B"], v["bspeed"], v["bu"]
+        self._gp, self._bp, self._noise = v["gp"], v["bp"], v["noise"]
+        self._tension, self._slack_since, self._dforce = v["tension"], v["slack_since"], v["dforce"]
+        self._wind_out, self._ev_f, self._pof, self._nstate = (
+            v["wind_out"],
+            v["ev_f"],
+            v["pof"],
+            v["nstate"],
+        )
+        self._pairs, self._ev_i, self._ev_n = v["pairs"], v["ev_i"], v["ev_n"]
+        self._taut, self._coll, self._pair_coll = v["taut"], v["coll"], v["pair_coll"]
 
     def set_fixed(self, fixed: ArrayLike) -> None:
         """Hold (True) or release drones (an anchor option for tests and ground rigs)."""
@@ -242,18 +295,12 @@ class World:
         cmd[:, 0] = thrust_cmd
         cmd[:, 1:4] = torque_cmd
         left = int(steps)
-        ws = self._wind
+        F, IB, C, L = self._F, self._I, self._C, self._L
         while left > 0:
-            done = K.run_steps(
-                self._X, self._P, self._pof, self._Y, self._Q, cmd, self._S,
-                self._box_lo, self._box_hi, self._wconst, ws.gust, ws.blowers, ws.speed, ws.u,
-                self._gp, self._bp, self._noise, self._nstate, self._pairs, self._tension,
-                self._taut, self._slack_since, self._dforce, self._wind_out, self._coll,
-                self._pair_coll, self._ev_f, self._ev_i, self._ev_n, left,
-            )  # fmt: skip
+            done = K.run_packed(F, IB, C, L, left)
             left -= done
             if left > 0:  # the noise block ran out at a wind update
-                self._noise = ws.draw_block(64)
+                self._noise[:] = self._wind.draw_block(self._noise.shape[0])
                 self._nstate[0] = 0
         if self._ev_n[0] > self._events_read:
             self._collect_events()
@@ -357,7 +404,7 @@ class World:
 
     @property
     def taut(self) -> NDArray[np.bool_]:
-        return self._taut.copy()
+        return self._taut != 0
 
     @property
     def wind_drones(self) -> Array:
