@@ -63,5 +63,7 @@ def build_sim(
         vm = RigidQuads(team, np.c_[pos, np.zeros(len(pos))], seed=seed)
     else:
         raise ValueError(f"model must be 'core' or 'rigid', got {model!r}")
+    # compile the physics kernel now rather than in the first real-time period
+    vm.step(np.zeros(team.n), np.zeros((team.n, 3)), 1)
     params = [load_vehicle_params(i + 1, param_dir) for i in range(team.n)]
     return SitlSim(vm, params, mocap_direct=mocap_direct, fc_divider=fc_divider)

@@ -95,6 +95,15 @@ class NavBank:
         self.last_nav[i] = t
         self.nav_count[i] += 1
 
+    def correct_height(self, rows: Array, z: Array, dt: float, omega: float = 2.0) -> None:
+        """Fuse a barometric height ``z`` (m, world up) into ``rows``: the EKF's fallback for
+        height when external navigation is lost (slow: bandwidth ``omega``)."""
+        if not rows.any():
+            return
+        e = z[rows] - self.pos[rows, 2]
+        self.pos[rows, 2] += 2.0 * omega * dt * e
+        self.vel[rows, 2] += omega * omega * dt * e
+
     def nav_age(self, i: int, now: float) -> float:
         return float(now - self.last_nav[i])
 

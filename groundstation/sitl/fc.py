@@ -1001,9 +1001,12 @@ class FlightController:
     def _land_detect(self, now: float, dt: float) -> list[Outgoing]:
         out: list[Outgoing] = []
         if not self.landed and self.landing:
-            vz = float(self._vel()[2])
+            # ArduPilot-like: throttle low and not accelerating (the floor carries it); the
+            # descent rate is trusted only while navigation is healthy
+            vz_ok = abs(float(self._vel()[2])) < 0.3 if self.nav_healthy(now) else True
             low = self.thrust_out < 0.8 * self.hover_thrust
-            if abs(vz) < 0.2 and low:
+            sf = float(np.linalg.norm(self.nav.accel[self.row]))
+            if vz_ok and low and abs(sf - GRAVITY) < 1.5:
                 self._land_timer += dt
             else:
                 self._land_timer = 0.0

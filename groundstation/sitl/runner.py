@@ -23,6 +23,8 @@ from groundstation.sitl.sim import SitlSim
 
 PEER_TIMEOUT = 30.0
 MAX_PEERS = 8
+MAX_BURST = 8
+"""Control periods run back to back before the loop yields to I/O."""
 
 
 @dataclass
@@ -183,7 +185,9 @@ class SitlRunner:
                 skipped = int((now - due) / period_wall)
                 k += skipped
                 continue
-            while due <= now:
+            burst = 0
+            while due <= now and burst < MAX_BURST:
+                burst += 1
                 late = now - due
                 st.late_max = max(st.late_max, late)
                 if len(st.lateness) < 200_000:

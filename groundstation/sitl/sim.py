@@ -42,6 +42,10 @@ CLIMB_P = 4.0
 """1/s, vertical-speed loop of climb-rate setpoints (ALT_HOLD, GUIDED_NOGPS, LAND without nav)."""
 CLIMB_I = 2.0
 CLIMB_I_LIMIT = 4.0
+BARO_FALLBACK_AFTER = 0.3
+"""s without external navigation after which the estimator fuses the barometer for height."""
+BARO_NOISE = 0.05
+"""m, white noise of the simulated barometer"""
 
 
 def reset_rows(live: Any, fresh: Any, rows: Array, n: int, depth: int = 0) -> None:
@@ -121,12 +125,19 @@ class SitlSim:
         self.thrust = np.zeros(n)
         self.torque = np.zeros((n, 3))
         self._count = 0
+        self._rng = np.random.default_rng(1234)
+        self._baro_drift = np.zeros(n)
         self.mocap_listeners: list[Callable[[MocapFrame], None]] = []
         """Called with every mocap frame (the SITL publishes these for the ground station)."""
 
     @property
     def t(self) -> float:
         return float(self.model.t)
+
+    def _baro(self) -> Array:
+        """Barometric height: true height, a slow drift and noise (ArduPilot always has a baro)."""
+        self._baro_drift += self._rng.normal(0.0, 0.002, self.n)
+        return self.model.pos()[:, 2] + self._baro_drift + self._rng.normal(0, BARO_NOISE, self.n)
 
     def handle(self, i: int, link: int, msg: MAVLink_message) -> list[Outgoing]:
         """One decoded message for vehicle ``i`` on link ``link``, at the current sim time."""
@@ -173,6 +184,9 @@ class SitlSim:
         nav.predict(t, r.gyro, r.accel, r.euler)
         if r.mocap is not None:
             self._on_mocap(r.mocap, t)
+        stale = (t - nav.last_nav) > BARO_FALLBACK_AFTER
+        if stale.any():
+            nav.correct_height(stale, self._baro(), self.period)
         out: list[tuple[int, Outgoing]] = []
         self._count += 1
         if self._count % self.fc_divider == 0:

@@ -207,6 +207,7 @@ def client_factory() -> Iterator[Callable[..., Client]]:
 
 def fly_to(client: Client, alt: float = 1.0, target: int = 1) -> None:
     """GUIDED, arm, take off to ``alt`` m and wait until there."""
+    client.pump(0.3)  # let external navigation converge
     assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 4, target=target).result == 0
     assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=target).result == 0
     assert client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt, target=target).result == 0
