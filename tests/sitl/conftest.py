@@ -153,12 +153,18 @@ class Client:
                 raise TimeoutError(f"no {mtype} within {timeout} s")
             self.pump(0.02)
 
-    def command(self, cmd: int, *params: float, target: int = 1, timeout: float = 2.0):
+    def command(self, cmd: int, *params: float, target: int = 1, timeout: float = 1.5):
         """COMMAND_LONG; returns the COMMAND_ACK."""
         p = [*params, *([0.0] * (7 - len(params)))]
         self.inbox = [m for m in self.inbox if m.get_type() != "COMMAND_ACK"]
-        self.send(M.MAVLink_command_long_message(target, 1, cmd, 0, *p))
-        return self.wait("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+        for attempt in range(3):  # like a GCS: resend with the confirmation field counting up
+            self.send(M.MAVLink_command_long_message(target, 1, cmd, attempt, *p))
+            try:
+                return self.wait("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+            except TimeoutError:
+                if attempt == 2:
+                    raise
+        raise AssertionError("unreachable")
 
     def set_interval(self, msgid: int, hz: float, target: int = 1) -> int:
         ack = self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz, target=target)
