@@ -11,14 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from groundstation.core.control.types import NavState
-from groundstation.core.physics.sensors import (
-    Ahrs,
-    AhrsConfig,
-    Imu,
-    ImuConfig,
-    Mocap,
-    MocapConfig,
-)
+from groundstation.core.physics.sensors import MocapConfig, SensorConfig, SensorSuite
 from groundstation.core.physics.world import World
 
 
@@ -42,11 +35,9 @@ class TeamNavigation:
         self.perfect = perfect
         n = world.n
         base = int(mission.sensors.seed) * 1000 + int(seed) * 7919
-        self.mocap = Mocap(mocap_config(mission), n, world.n_payloads, seed=base + 1)
-        self.imu = Imu(ImuConfig(), n, seed=base + 2)
-        self.ahrs = Ahrs(AhrsConfig(), n, seed=base + 3)
-        self._mocap_period_steps = max(1, round(1.0 / (self.mocap.config.rate_hz * world.dt)))
-        self._last_t = 0.0
+        mocap = mocap_config(mission)
+        self.sensors = SensorSuite(world, SensorConfig(mocap=mocap), seed=base)
+        self._mocap_period_steps = max(1, round(1.0 / (mocap.rate_hz * world.dt)))
         self._estimator: Any = None
         if not perfect:
             from groundstation.core.estimation import NavEstimator
@@ -71,16 +62,12 @@ class TeamNavigation:
                 euler=w.drone_euler.copy(),
                 omega=w.drone_omega.copy(),
             )
-        dt = max(t - self._last_t, 0.0)
-        self._last_t = t
-        quat = w.drone_quat
-        imu = self.imu.sample(dt, w.drone_acc, quat, w.drone_omega)
-        euler = self.ahrs.sample(quat)
-        sample = self.mocap.update(t, w.drone_pos, quat, w.payload_pos)
         est = self._estimator
-        est.predict(dt, imu.accel, imu.gyro, euler)
-        if sample is not None:
-            est.update(sample)
+        dt = t - est.t
+        r = self.sensors.poll()
+        est.predict(max(dt, 0.0), r.imu.accel, r.imu.gyro, r.ahrs_euler)
+        if r.mocap is not None:
+            est.update(r.mocap)
         return est.nav()
 
 
