@@ -52,7 +52,8 @@ def test_pendulum_small_swing_period():
 
 def test_energy_drift_over_20s():
     w, _ = _pendulum(0.4, vel=(0.0, 0.8, 0.0))  # a 3-D swing
-    e_rest = w.team.payload_mass[0] * G * (3.0 - (w.team.cable_length[0]))
+    # at rest: the payload hanging 1.2 m under the anchor, the (held) drone's own weight at 3 m
+    e_rest = G * (w.team.payload_mass[0] * (3.0 - w.team.cable_length[0]) + w.team.mass[0] * 3.0)
     e0 = w.energy()
     energies = [e0]
     for _ in range(200):
