@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.core.control import make_controller
-from groundstation.core.control.types import AttitudeCommand, NavState
+from groundstation.core.control.types import AttitudeCommand, NavState, Reference
 from groundstation.core.physics.world import World
 from groundstation.core.planning.reference import CompiledPlan, compile_plan
 from groundstation.evaluate.estimator import TeamNavigation
@@ -41,6 +41,11 @@ class RunConfig:
     """Simulated time after the plan ends (drones disarmed on the floor)."""
     perfect_navigation: bool = False
     """Feed the controllers the world's truth instead of the estimator (for diagnosis)."""
+    stop_after_s: float | None = None
+    """End the simulation early (benchmarks); metrics then cover the flight flown so far."""
+    teams: int = 1
+    """Fly this many copies of the team in one vectorised world (batched evaluation). Teams never
+    interact; each has its own wind gusts and sensor noise. Metrics and the log are team 0's."""
 
 
 @dataclass
@@ -62,29 +67,36 @@ def run_mission(
 ) -> RunResult:
     """Fly ``mission`` (a :class:`groundstation.mission.schema.Mission`) in fast time."""
     cfg = config or RunConfig()
-    team = mission.team_params()
+    team1 = mission.team_params()
+    B = int(cfg.teams)
+    if B < 1:
+        raise ValueError(f"teams must be >= 1, got {B}")
+    team = team1.tiled(B)
+    n1 = team1.n
     plan = compile_plan(mission)
     controller = make_controller(
         cfg.controller, team, mission.paper_gains(), mission.cascade_gains()
     )
     world = World(team, mission.environment(), mission.wind(), dt=cfg.dt, seed=cfg.seed)
-    ref0 = plan.sample(0.0)
-    payload0 = np.array(plan.payload_start, dtype=float).reshape(1, 3)
-    payload0[0, 2] = world.env.floor_z + float(team.payload_radius[0])
-    world.reset(ref0.pos[:, :2], yaw=plan.yaw, payload_pos=payload0)
+    ref0 = _tile(plan.sample(0.0), B)
+    payload0 = np.tile(np.array(plan.payload_start, dtype=float).reshape(1, 3), (B, 1))
+    payload0[:, 2] = world.env.floor_z + team.payload_radius
+    world.reset(ref0.pos[:, :2], yaw=ref0.yaw, payload_pos=payload0)
     nav_src = TeamNavigation(world, mission, seed=cfg.seed, perfect=cfg.perfect_navigation)
 
     dt = cfg.dt
     total_s = plan.duration + cfg.settle_after_s
+    if cfg.stop_after_s is not None:
+        total_s = min(total_s, float(cfg.stop_after_s))
     total_steps = math.ceil(total_s / dt)
     per_force = 1.0 / (controller.force_rate_hz * dt)
     per_att = 1.0 / (controller.attitude_rate_hz * dt)
     per_log = max(1, round(1.0 / (cfg.log_rate_hz * dt)))
     per_clr = max(1, round(1.0 / (cfg.clearance_rate_hz * dt)))
-    window = (plan.takeoff_end, plan.landing_start)
+    window = (plan.takeoff_end, min(plan.landing_start, total_s))
 
-    n, p = team.n, team.n_payloads
-    rec = LogRecorder(total_steps // per_log + 2, n, p, list(plan.ids))
+    n = team.n
+    rec = LogRecorder(total_steps // per_log + 2, n1, 1, list(plan.ids))
     nav = nav_src.update(0.0)
     controller.reset(nav)
     cmd = AttitudeCommand(thrust=np.zeros(n), euler=np.zeros((n, 3)))
@@ -105,7 +117,7 @@ def run_mission(
             if armed and t >= plan.duration:
                 armed = False  # the plan is over: motors off on the floor
             if armed:
-                ref = plan.sample(t)
+                ref = _tile(plan.sample(t), B)
                 cmd = controller.force_step(t - last_force_t if j_force else 0.0, nav, ref)
             else:
                 cmd = AttitudeCommand(thrust=np.zeros(n), euler=nav.euler.copy())
@@ -121,7 +133,7 @@ def run_mission(
             j_att += 1
             next_att = math.ceil(j_att * per_att - 1e-9)
         if k % per_log == 0:
-            _record(rec, t, plan, world, nav, cmd, controller)
+            _record(rec, t, plan, world, nav, cmd, controller, n1)
         if k % per_clr == 0 and window[0] <= t <= window[1]:
             min_payload_clr = min(min_payload_clr, _payload_clearance(world))
         if progress is not None and t >= next_progress:
@@ -138,8 +150,10 @@ def run_mission(
         progress(total_s, total_s)
 
     log = rec.finish()
-    collisions = [_collision_dict(c, plan.ids) for c in world.collisions]
-    slack_in_flight = [s for s in world.slack_events if window[0] <= s.t <= window[1]]
+    collisions = [_collision_dict(c, plan.ids) for c in world.collisions if c.index < n1]
+    slack_in_flight = [
+        s for s in world.slack_events if window[0] <= s.t <= window[1] and s.drone < n1
+    ]
     metrics = compute_metrics(
         log,
         controller=cfg.controller,
@@ -153,7 +167,19 @@ def run_mission(
         payload_min_clearance=None if math.isinf(min_payload_clr) else float(min_payload_clr),
         mission=mission_name,
     )
-    return RunResult(metrics=metrics, log=log, plan=plan, window=window)
+    extra = {"teams": B, "drones": n, "collisions_all_teams": len(world.collisions)}
+    return RunResult(metrics=metrics, log=log, plan=plan, window=window, extra=extra)
+
+
+def _tile(ref: Reference, teams: int) -> Reference:
+    if teams == 1:
+        return ref
+    return Reference(
+        pos=np.tile(ref.pos, (teams, 1)),
+        vel=np.tile(ref.vel, (teams, 1)),
+        acc=np.tile(ref.acc, (teams, 1)),
+        yaw=np.tile(ref.yaw, teams),
+    )
 
 
 def _record(
@@ -164,32 +190,35 @@ def _record(
     nav: NavState,
     cmd: AttitudeCommand,
     controller: Any,
+    n1: int,
 ) -> None:
+    """Record team 0 (the first n1 drones and payload 0)."""
     ref = plan.sample(t)
-    wind = world.wind_drones
+    wind = world.wind_drones[:n1]
     rec.record(
         t=t,
         ref_pos=ref.pos,
         ref_vel=ref.vel,
-        pos=world.drone_pos,
-        est_pos=nav.pos,
-        euler=world.drone_euler,
-        euler_cmd=cmd.euler,
-        thrust_cmd=cmd.thrust,
-        payload_pos=world.payload_pos,
-        tension=world.tension,
-        force_dist_est=controller.force_disturbance(),
-        force_dist_true=world.true_force_disturbance(),
-        torque_dist_est=controller.torque_disturbance(),
+        pos=world.drone_pos[:n1],
+        est_pos=nav.pos[:n1],
+        euler=world.drone_euler[:n1],
+        euler_cmd=cmd.euler[:n1],
+        thrust_cmd=cmd.thrust[:n1],
+        payload_pos=world.payload_pos[:1],
+        tension=world.tension[:n1],
+        force_dist_est=controller.force_disturbance()[:n1],
+        force_dist_true=world.true_force_disturbance()[:n1],
+        torque_dist_est=controller.torque_disturbance()[:n1],
         wind_speed=np.linalg.norm(wind, axis=-1),
     )
 
 
 def _payload_clearance(world: World) -> float:
-    """Payload clearance against obstacles, ceiling and floor while flying."""
+    """Team 0's payload clearance against obstacles, ceiling and floor while flying."""
     c = world.clearances()
-    vals = [v for (body, _obs), v in c.minima.items() if body == "payload"]
-    return min(vals) if vals else math.inf
+    vals = [float(np.min(c.payload_box[0]))] if c.payload_box.shape[1] else []
+    vals += [float(c.payload_floor[0]), float(c.payload_ceiling[0])]
+    return min(vals)
 
 
 def _collision_dict(c: Any, ids: list[int]) -> dict[str, object]:

@@ -1,0 +1,59 @@
+"""Benchmark: real-time factor of fast-time evaluation (issue 2), not part of pass/fail.
+
+- one team: the paper's experiment 1 (3 drones, 1 kHz physics, 400/200 Hz loops, sensors and
+  estimator), whole mission, wall time of the simulation loop alone;
+- batched: B copies of the team in one vectorised world, drone-seconds simulated per wall second.
+
+Usage: python bench/bench_evaluate.py [--teams 100] [--batched-seconds 20] [--controller paper]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+from pathlib import Path
+
+from groundstation.evaluate.runner import RunConfig, run_mission
+from groundstation.mission import load_mission
+
+EXP1 = Path(__file__).resolve().parents[1] / "mission_files" / "paper_exp1_dynamic_formation.yaml"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--teams", type=int, default=100)
+    ap.add_argument("--batched-seconds", type=float, default=20.0)
+    ap.add_argument("--controller", default="paper")
+    ap.add_argument("--skip-single", action="store_true")
+    args = ap.parse_args()
+    mission = load_mission(EXP1)
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f}"
+    )
+    # warm-up: numba kernels compile (or load from cache) outside the timed loop
+    run_mission(mission, RunConfig(controller=args.controller, stop_after_s=12.0))
+    if not args.skip_single:
+        r = run_mission(mission, RunConfig(controller=args.controller))
+        m = r.metrics
+        print(
+            f"one team ({args.controller}, 3 drones): {m.sim_seconds:.1f} s simulated in "
+            f"{m.wall_seconds:.2f} s -> {m.sim_seconds / m.wall_seconds:.1f}x real time, "
+            f"{3 * m.sim_seconds / m.wall_seconds:.0f} drone-s/s"
+        )
+    r = run_mission(
+        mission,
+        RunConfig(controller=args.controller, teams=args.teams, stop_after_s=args.batched_seconds),
+    )
+    m = r.metrics
+    drones = r.extra["drones"]
+    print(
+        f"batched ({args.teams} teams, {drones} drones): {m.sim_seconds:.1f} s simulated in "
+        f"{m.wall_seconds:.2f} s -> {drones * m.sim_seconds / m.wall_seconds:.0f} drone-s/s "
+        f"({m.sim_seconds / m.wall_seconds:.2f}x real time)"
+    )
+
+
+if __name__ == "__main__":
+    main()
