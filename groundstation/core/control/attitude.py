@@ -19,6 +19,11 @@ Torque map (``torque_map``):
 Observer input (anti-windup): the ESO is fed the Euler acceleration that the torque *actually
 commanded after the clamp* produces through the same model — optionally through the motors'
 first-order lag (``motor_model``) — so a saturated torque never shows up as a disturbance.
+
+Speed: :meth:`AttitudeLoop.step` runs the compiled kernel
+:func:`groundstation.core.control.kernels.attitude_step` (all drones in one call, state updated in
+place); :meth:`AttitudeLoop.step_reference` is the readable numpy implementation it is tested
+against. The functions of this module are the reference maths.
 """
 
 from __future__ import annotations
@@ -26,13 +31,22 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+from numba.core.errors import NumbaError
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
+from groundstation.core.control import kernels
 from groundstation.core.control.force import MotorLag
 from groundstation.core.frames import body_rates_to_euler_rates, euler_rate_matrix, wrap_angle
 
 Array = NDArray[np.float64]
+
+_NONE1 = np.zeros(0)
+_NONE2 = np.zeros((0, 3))
+_NONE3 = np.zeros((0, 3, 2))
+_NONE_E = np.zeros((2, 5))
+"""Placeholders for the kernels' unused arguments."""
+
 
 TorqueMap = Literal["paper", "exact"]
 
@@ -185,9 +199,14 @@ class TorqueObserver:
 class AttitudeLoop:
     """Eq. (36) law + torque map + clamp + optional ESO, vectorised over n drones.
 
-    ``k3``, ``k4``, ``k5`` (3,) per Euler axis; ``inertia``, ``tau_max`` (n, 3); ``motor_tau``
-    (n,). ``W0`` None disables the observer (D̂ = 0).
+    ``k3``, ``k4``, ``k5`` (3,) per Euler axis or (n, 3) per drone; ``inertia``, ``tau_max``
+    (n, 3); ``motor_tau`` (n,). ``W0`` None disables the observer (D̂ = 0).
+
+    State arrays (``tau_cmd``, the observer's, the motor model's, ...) are updated in place by the
+    compiled :meth:`step`; set ``fast = False`` to run :meth:`step_reference` instead.
     """
+
+    fast: bool = True
 
     def __init__(
         self,
@@ -218,6 +237,9 @@ class AttitudeLoop:
         self._der = np.zeros((n, 3))
         self._prev_eta = np.zeros((n, 3))
         self._prev_omega = np.zeros((n, 3))
+        # Kernel caches (tuples, so that per-row resets of array attributes leave them alone).
+        self._packed: tuple = (None, None, None, None)
+        self._eso_last: tuple = (None, None, None)
 
     @property
     def D_hat(self) -> Array:
@@ -228,7 +250,11 @@ class AttitudeLoop:
     def reset(self, euler: ArrayLike, omega: ArrayLike, tau: ArrayLike | None = None) -> None:
         eta = np.asarray(euler, dtype=float)
         w = np.asarray(omega, dtype=float)
-        self.tau_cmd = np.zeros_like(eta) if tau is None else np.array(tau, dtype=float)
+        self.tau_cmd = (
+            np.zeros_like(eta)
+            if tau is None
+            else np.array(np.broadcast_to(np.asarray(tau, dtype=float), eta.shape))
+        )
         self._motor.reset(self.tau_cmd)
         self._er_prev = None
         self._der = np.zeros_like(eta)
@@ -244,7 +270,73 @@ class AttitudeLoop:
         return torque_to_euler_accel(tau, eta, omega, self.inertia)
 
     def step(self, dt: float, euler: ArrayLike, omega: ArrayLike, euler_d: ArrayLike) -> Array:
-        """One run of the loop (dt since the previous run); returns clamped body torques (n, 3)."""
+        """One run of the loop (dt since the previous run); returns clamped body torques (n, 3),
+        a fresh array the caller may keep."""
+        if self.fast:
+            tau = self._step_fast(dt, euler, omega, euler_d)
+            if tau is not None:
+                return tau
+        return self.step_reference(dt, euler, omega, euler_d)
+
+    def _step_fast(
+        self, dt: float, euler: ArrayLike, omega: ArrayLike, euler_d: ArrayLike
+    ) -> Array | None:
+        """The kernel; None (nothing changed) when an input has an unexpected shape or type."""
+        if not (
+            type(euler) is np.ndarray
+            and type(omega) is np.ndarray
+            and type(euler_d) is np.ndarray
+            and euler.ndim == 2
+            and omega.ndim == 2
+            and euler_d.ndim == 2
+        ):
+            return None
+        motor = self._motor
+        packed = self._packed
+        if (
+            packed[0] is not self.inertia
+            or packed[1] is not self.tau_max
+            or packed[2] is not motor.tau
+        ):
+            PA = kernels.pack_attitude(self.inertia, self.tau_max, motor.tau)
+            self._packed = packed = (self.inertia, self.tau_max, motor.tau, PA)
+        tau_cmd = self.tau_cmd
+        out = np.empty_like(tau_cmd)
+        er_prev = self._er_prev
+        have_prev = er_prev is not None
+        if not have_prev:
+            er_prev = np.empty_like(tau_cmd)
+        obs = self.observer
+        if obs is not None:
+            E = _NONE_E
+            if dt > 0.0:
+                last = self._eso_last
+                if last[0] is obs and last[1] == dt:
+                    E = last[2]
+                else:
+                    E = obs._discrete(float(dt))
+                    self._eso_last = (obs, dt, E)
+            x, y_prev = obs.x, obs._y_prev
+        else:
+            E, x, y_prev = _NONE_E, _NONE3, _NONE2
+        try:
+            ok = kernels.attitude_step(
+                dt, euler, omega, euler_d, packed[3], self.k3, self.k4, self.k5,
+                self.cutoff_hz, self.torque_map == "exact", obs is not None,
+                E, x, y_prev, motor.y, tau_cmd, have_prev, er_prev, self._der,
+                self._prev_eta, self._prev_omega, out,
+            )  # fmt: skip
+        except (TypeError, NumbaError):  # gains of an unusual type: the reference handles them
+            return None
+        if not ok:
+            return None
+        self._er_prev = er_prev
+        return out
+
+    def step_reference(
+        self, dt: float, euler: ArrayLike, omega: ArrayLike, euler_d: ArrayLike
+    ) -> Array:
+        """The numpy reference implementation of :meth:`step` (same state, same result)."""
         eta = np.asarray(euler, dtype=float)
         w = np.asarray(omega, dtype=float)
         deta = body_rates_to_euler_rates(eta, w)

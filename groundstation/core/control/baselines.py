@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from groundstation.core.control import kernels
 from groundstation.core.control.attitude import cross3
 from groundstation.core.control.gains import CascadeGains, PaperGains
 from groundstation.core.control.paper import PaperController
@@ -36,10 +37,15 @@ class CascadeController:
     The velocity integrator (acceleration units) is clamped to ``vel_i_limit`` and frozen on an
     axis while the thrust or tilt is saturated; the rate integrator (rad/s²) is clamped to
     ±``rate_i_limit``. Velocity D acts on the measured acceleration (no derivative kick).
+
+    Both loops run compiled kernels (:mod:`groundstation.core.control.kernels`) that update the
+    integrators in place; ``_fast = False`` selects the numpy reference implementations
+    (``force_step_reference``, ``attitude_step_reference``). Returned arrays are fresh.
     """
 
     name = "cascade"
     rate_i_limit = 20.0
+    _fast: bool = True
 
     def __init__(self, team: TeamParams, gains: CascadeGains | None = None) -> None:
         self.team = team
@@ -53,6 +59,8 @@ class CascadeController:
         self._vi = np.zeros((n, 3))
         self._ri = np.zeros((n, 3))
         self._rate_err_prev: Array | None = None
+        self._tables: tuple[Array, Array] = (np.zeros((4, 3)), np.zeros((4, 3)))
+        self._tables_of: CascadeGains | None = None
 
     def reset(self, nav: NavState) -> None:
         n = self.team.n
@@ -60,7 +68,40 @@ class CascadeController:
         self._ri = np.zeros((n, 3))
         self._rate_err_prev = None
 
+    def _gain_table(self) -> tuple[Array, Array]:
+        """(4, 3) gain tables of the two loops for the kernels, rebuilt if ``gains`` changes."""
+        g = self.gains
+        if self._tables_of is not g:
+            force = np.array([g.pos_p, g.vel_p, g.vel_i, g.vel_d], dtype=float)
+            att = np.array([g.att_p, g.rate_p, g.rate_i, g.rate_d], dtype=float)
+            self._tables = (force, att)
+            self._tables_of = g
+        return self._tables
+
     def force_step(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
+        if self._fast:
+            arrays = (nav.pos, nav.vel, nav.acc, ref.pos, ref.vel, ref.acc)
+            yaw = ref.yaw
+            if (
+                all(type(a) is np.ndarray and a.ndim == 2 for a in arrays)
+                and type(yaw) is np.ndarray
+                and yaw.ndim == 1
+                and type(self._vi) is np.ndarray
+            ):
+                n = self._mass.shape[0]
+                f = np.empty(n)
+                eta = np.empty((n, 3))
+                g = self.gains
+                ok = kernels.cascade_force_step(
+                    dt, self._mass, *arrays, yaw, self.team.f_max, min(self._tilt, np.pi / 2),
+                    self._tilt, self._gain_table()[0], float(g.vel_i_limit), self._vi, f, eta,
+                )  # fmt: skip
+                if ok:
+                    return AttitudeCommand(thrust=f, euler=eta)
+        return self.force_step_reference(dt, nav, ref)
+
+    def force_step_reference(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
+        """The numpy reference implementation of :meth:`force_step`."""
         g = self.gains
         v_sp = np.asarray(g.pos_p) * (ref.pos - nav.pos) + ref.vel
         ev = v_sp - nav.vel
@@ -82,6 +123,34 @@ class CascadeController:
         return AttitudeCommand(thrust=f_d, euler=eta_d)
 
     def attitude_step(self, dt: float, nav: NavState, cmd: AttitudeCommand) -> Array:
+        if self._fast:
+            eta, w, eta_d = nav.euler, nav.omega, cmd.euler
+            if (
+                type(eta) is np.ndarray
+                and type(w) is np.ndarray
+                and type(eta_d) is np.ndarray
+                and eta.ndim == 2
+                and w.ndim == 2
+                and eta_d.ndim == 2
+                and type(self._ri) is np.ndarray
+            ):
+                prev = self._rate_err_prev
+                have_prev = prev is not None
+                if not have_prev:
+                    prev = np.empty_like(self._ri)
+                out = np.empty_like(self._ri)
+                ok = kernels.cascade_attitude_step(
+                    dt, eta, w, eta_d, self._J, self.team.tau_max,
+                    self._gain_table()[1], float(self.rate_i_limit), self._ri, have_prev, prev,
+                    out,
+                )  # fmt: skip
+                if ok:
+                    self._rate_err_prev = prev
+                    return out
+        return self.attitude_step_reference(dt, nav, cmd)
+
+    def attitude_step_reference(self, dt: float, nav: NavState, cmd: AttitudeCommand) -> Array:
+        """The numpy reference implementation of :meth:`attitude_step`."""
         g = self.gains
         eta = nav.euler
         e_eta = wrap_angle(cmd.euler - eta)

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation.core.control.attitude import AttitudeLoop
+from groundstation.core.control import kernels
+from groundstation.core.control.attitude import _NONE1, _NONE2, AttitudeLoop
 from groundstation.core.control.force import ForceObserver, force_control
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.control.thrust_direction import thrust_direction
@@ -26,9 +27,15 @@ class PaperController:
 
     ``use_force_observer=False`` replaces D̂ by the own-weight feed-forward −m g e3;
     ``use_torque_observer=False`` sets D̂_η = 0 (used by the no-observer baseline).
+
+    Speed: both loops run compiled kernels (:mod:`groundstation.core.control.kernels`) that
+    update the observers' state arrays in place; ``_fast = False`` (and ``attitude.fast = False``)
+    selects the numpy reference implementations, which compute the same to rounding. Every
+    returned array is fresh: the caller may keep it.
     """
 
     name = "paper"
+    _fast: bool = True
 
     def __init__(
         self,
@@ -72,6 +79,14 @@ class PaperController:
         self._weight = np.zeros((n, 3))
         self._weight[:, 2] = -self._mass * GRAVITY
         self._D_hat = self._weight.copy()
+        # The force kernel's constants, packed once: gains, masses and limits are fixed at
+        # construction (build a new controller to change them).
+        fo = self.force_observer
+        self._fpack = kernels.pack_paper_force(
+            self._mass, self._k1, self._k2, team.f_max,
+            None if fo is None else fo._motor.tau, self._tilt,
+            None if fo is None else fo.W3, fo is not None and fo.mode == "acceleration",
+        )  # fmt: skip
 
     def reset(
         self,
@@ -95,6 +110,44 @@ class PaperController:
         self.attitude.reset(nav.euler, nav.omega)
 
     def force_step(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
+        if self._fast:
+            cmd = self._force_step_fast(dt, nav, ref)
+            if cmd is not None:
+                return cmd
+        return self.force_step_reference(dt, nav, ref)
+
+    def _force_step_fast(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand | None:
+        """The kernel; None (nothing changed) when an input has an unexpected shape or type."""
+        arrays = (nav.pos, nav.vel, nav.acc, nav.euler, ref.pos, ref.vel, ref.acc)
+        for a in arrays:
+            if type(a) is not np.ndarray or a.ndim != 2:
+                return None
+        yaw = ref.yaw
+        if type(yaw) is not np.ndarray or yaw.ndim != 1:
+            return None
+        n = self._fpack.shape[0]
+        f = np.empty(n)
+        eta = np.empty((n, 3))
+        obs = self.force_observer
+        if obs is not None:
+            if not obs._primed:
+                obs.reset(nav.vel, euler_to_rot(nav.euler)[..., :, 2])
+            ok = kernels.paper_force_step(
+                dt, self._fpack, *arrays, yaw, obs._motor.y, obs._f_cmd, obs._v_prev, obs._b_prev,
+                obs.D_hat, f, eta,
+            )  # fmt: skip
+            if ok:
+                self._D_hat = obs.D_hat
+        else:
+            ok = kernels.paper_force_step(
+                dt, self._fpack, *arrays, yaw, _NONE1, _NONE1, _NONE2, _NONE2, self._D_hat, f, eta
+            )
+        if not ok:
+            return None
+        return AttitudeCommand(thrust=f, euler=eta)
+
+    def force_step_reference(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
+        """The numpy reference implementation of :meth:`force_step` (same state, same result)."""
         b = euler_to_rot(nav.euler)[..., :, 2]
         if self.force_observer is not None:
             self._D_hat = self.force_observer.update(dt, nav.vel, b, acc=nav.acc).copy()
@@ -107,7 +160,9 @@ class PaperController:
         return AttitudeCommand(thrust=f_d, euler=eta_d)
 
     def attitude_step(self, dt: float, nav: NavState, cmd: AttitudeCommand) -> Array:
-        return self.attitude.step(dt, nav.euler, nav.omega, cmd.euler)
+        if self._fast:
+            return self.attitude.step(dt, nav.euler, nav.omega, cmd.euler)
+        return self.attitude.step_reference(dt, nav.euler, nav.omega, cmd.euler)
 
     def force_disturbance(self) -> Array:
         if self.force_observer is None:
