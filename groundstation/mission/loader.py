@@ -28,7 +28,16 @@ from groundstation.mission.errors import (
 )
 from groundstation.mission.schema import Mission
 
-__all__ = ["MissionError", "MissionIssue", "load_mission", "parse_mission"]
+__all__ = [
+    "MissionError",
+    "MissionIssue",
+    "SourceMap",
+    "load_mission",
+    "load_mission_with_positions",
+    "parse_mission",
+    "parse_mission_with_positions",
+    "source_map",
+]
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -43,8 +52,39 @@ def load_mission(path: str | Path) -> Mission:
 
 def parse_mission(text: str, filename: str = "<mission>.yaml") -> Mission:
     """Validate mission ``text``; the format follows ``filename``'s suffix (YAML by default)."""
+    return parse_mission_with_positions(text, filename)[0]
+
+
+def load_mission_with_positions(path: str | Path) -> tuple[Mission, SourceMap]:
+    """Like :func:`load_mission`, also returning where every field is in the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise MissionError([MissionIssue("", f"cannot read the file: {e}")], str(path)) from None
+    return parse_mission_with_positions(text, str(path))
+
+
+def parse_mission_with_positions(
+    text: str, filename: str = "<mission>.yaml"
+) -> tuple[Mission, SourceMap]:
+    """Like :func:`parse_mission`, also returning the :class:`SourceMap` of ``text`` (one parse)."""
     fmt = _format_of(filename, text)
     data, positions = _parse(text, fmt, filename)
+    return _validate(data, positions, filename), SourceMap(positions)
+
+
+def source_map(text: str, filename: str = "<mission>.yaml") -> SourceMap:
+    """Positions of the fields of mission ``text`` (YAML or JSON by ``filename``), without
+    validating it; empty when the text does not parse."""
+    try:
+        _, positions = _parse(text, _format_of(filename, text), filename)
+    except MissionError:
+        positions = None
+    return SourceMap(positions)
+
+
+def _validate(data: Any, positions: _Pos | None, filename: str) -> Mission:
     if not isinstance(data, dict):
         raise MissionError(
             [MissionIssue("", f"a mission must be a mapping, got {type(data).__name__}", 1, 1)],
@@ -74,6 +114,57 @@ class _Pos:
     items: list[_Pos] = field(default_factory=list)
 
 
+class SourceMap:
+    """Where the fields of a mission file are: field paths → 1-based (line, column).
+
+    A path is a tuple of keys and list indices as in the document, e.g. ``("plan", 3)`` (where the
+    fourth plan step starts) or ``("plan", 3, "gammas")`` (where its ``gammas`` key is); keys match
+    by their text, so ``("team", "formation", 2)`` finds the YAML key ``2`` and the JSON key
+    ``"2"``. A mapping key's position is that of the key; a list item's is that of the item.
+    Built by the loader for YAML (node marks) and JSON (a position-recording scan).
+    """
+
+    def __init__(self, root: _Pos | None = None):
+        self._root = root
+
+    def __bool__(self) -> bool:
+        return self._root is not None
+
+    def _walk(self, path: tuple) -> tuple[int, tuple[int, int] | None]:
+        """(how many parts of ``path`` were found, position of the deepest found part)."""
+        pos = self._root
+        if pos is None:
+            return 0, None
+        best = (pos.line, pos.column)
+        for depth, part in enumerate(path):
+            if isinstance(part, int) and not isinstance(part, bool) and pos.items:
+                if not 0 <= part < len(pos.items):
+                    return depth, best
+                pos = pos.items[part]
+                best = (pos.line, pos.column)
+                continue
+            key = str(part)
+            if key not in pos.keys:
+                return depth, best
+            kl, kc, pos = pos.keys[key]
+            best = (kl, kc)
+        return len(path), best
+
+    def get(self, path: tuple) -> tuple[int, int] | None:
+        """Position of ``path`` when every part of it is in the file, else None."""
+        found, best = self._walk(tuple(path))
+        return best if found == len(path) else None
+
+    def locate(self, path: tuple) -> tuple[int | None, int | None]:
+        """Position of the deepest part of ``path`` present in the file ((None, None) when the
+        map is empty): a missing field points at its parent."""
+        _, best = self._walk(tuple(path))
+        return best if best is not None else (None, None)
+
+    def __contains__(self, path: object) -> bool:
+        return isinstance(path, tuple) and self.get(path) is not None
+
+
 def _format_of(filename: str, text: str) -> str:
     suffix = Path(filename).suffix.lower()
     if suffix == ".json":
@@ -98,8 +189,13 @@ def _parse(text: str, fmt: str, filename: str) -> tuple[Any, _Pos | None]:
             positions = None
         return data, positions
     try:
-        data = yaml.load(text, Loader=yaml.SafeLoader)
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        # one parse: compose the node tree (marks give positions), then construct the data
+        loader = _YamlLoader(text)
+        try:
+            node = loader.get_single_node()
+            data = loader.construct_document(node) if node is not None else None
+        finally:
+            loader.dispose()
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         what = " ".join(x for x in (e.context, e.problem) if x)
@@ -117,6 +213,10 @@ def _parse(text: str, fmt: str, filename: str) -> tuple[Any, _Pos | None]:
     except Exception:
         positions = None
     return data, positions
+
+
+_YamlLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader when PyYAML was built with it (several times faster), else PyYAML's."""
 
 
 def _yaml_positions(node: yaml.Node, depth: int) -> _Pos:

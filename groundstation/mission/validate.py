@@ -28,6 +28,7 @@ from groundstation.core.planning.feasibility import (
     check_samples,
 )
 from groundstation.mission.errors import MissionError, MissionIssue
+from groundstation.mission.loader import SourceMap, parse_mission_with_positions, source_map
 
 BLEND_SAMPLES = 61
 """Minimum number of samples along every formation blend."""
@@ -202,35 +203,54 @@ def plan_samples(plan: Any, dt: float = 0.05, blend_samples: int = BLEND_SAMPLES
     ``blend_samples`` along every formation blend. Phases label the samples; take-off and landing
     are ``on_ground`` (the payload rests on, leaves or returns to the floor there: no floor check).
     """
+    return _plan_samples(plan, dt, blend_samples)[0]
+
+
+def _plan_samples(
+    plan: Any, dt: float = 0.05, blend_samples: int = BLEND_SAMPLES
+) -> tuple[PlanSamples, list[int]]:
+    """:func:`plan_samples` and, per phase label, the plan step its findings belong to: the
+    step's own, or for a blend running alongside a goto/hold, the formation step's."""
     T = float(plan.duration)
     parts = [np.arange(0.0, T, dt), [T]]
     for ph in plan.phases:
         parts.append([ph.start, ph.end])
-    blend_of: list[tuple[float, float]] = []
     for b in plan.formation.blends:
         parts.append(np.linspace(b.start, b.end, blend_samples))
-        blend_of.append((b.start, b.end))
     ts = np.unique(np.clip(np.concatenate([np.asarray(p, dtype=float) for p in parts]), 0.0, T))
     pos, vel, acc = plan.sample_many(ts)
     starts = np.array([ph.start for ph in plan.phases])
     idx = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, len(plan.phases) - 1)
     labels = [_phase_label(ph) for ph in plan.phases]
-    # samples of a blend running concurrently with a goto/hold carry a combined label
+    label_steps = [int(ph.step) for ph in plan.phases]
+    by_step = {ph.step: ph for ph in plan.phases}
+    # samples of a blend running concurrently with a goto/hold (inside the same phase, so the
+    # blend's end sample, which is the next phase's start, stays with the next phase) carry a
+    # combined label and belong to the formation step
     phase = idx.copy()
-    extra: dict[int, int] = {}
-    for b0, b1 in blend_of:
-        inside = (ts >= b0) & (ts <= b1)
-        for k in np.unique(idx[inside]):
-            ph = plan.phases[int(k)]
+    extra: dict[tuple[int, int], int] = {}
+    for b in plan.formation.blends:
+        inside = (ts >= b.start) & (ts <= b.end)
+        for k in np.unique(idx[inside]).tolist():
+            ph = plan.phases[k]
             if ph.kind == "formation":
                 continue
-            if int(k) not in extra:
-                extra[int(k)] = len(labels)
-                labels.append(f"formation change during {labels[int(k)]}")
-            phase[inside & (idx == k)] = extra[int(k)]
+            sel = inside & (idx == k)
+            if ph.start >= b.end - 1e-9 and not (ts[sel] < b.end - 1e-9).any():
+                continue  # only the blend's end point falls in this phase: γ is already still
+            key = (id(b), k)
+            if key not in extra:
+                extra[key] = len(labels)
+                f_step = b.step if b.step is not None else ph.step
+                fph = by_step.get(f_step)
+                head = _phase_label(fph) if fph is not None else "formation change"
+                labels.append(f"{head} during {labels[k]}")
+                label_steps.append(int(f_step))
+            phase[sel] = extra[key]
     kinds = np.array([ph.kind for ph in plan.phases])[idx]
     on_ground = (kinds == "takeoff") | (kinds == "land")
-    return PlanSamples(ts, pos, vel, acc, phase.astype(np.int64), tuple(labels), on_ground)
+    samples = PlanSamples(ts, pos, vel, acc, phase.astype(np.int64), tuple(labels), on_ground)
+    return samples, label_steps
 
 
 def _wind_forces(mission: Any, team: Any, samples: PlanSamples) -> tuple[Any, Any]:
@@ -245,42 +265,19 @@ def _wind_forces(mission: Any, team: Any, samples: PlanSamples) -> tuple[Any, An
     return payload[:, None] * rel_p, drone
 
 
-# --- locating plan steps in the file -------------------------------------------------------------
+# --- plan steps and formations in the file ------------------------------------------------------
 
 
-def _step_lines(text: str | None) -> dict[tuple, tuple[int, int]]:
-    """{("plan", k), ("plan", k, field), ("team", "formation"): (line, column)}, 1-based, from the
-    YAML/JSON text (JSON is read as YAML)."""
-    if not text:
-        return {}
-    try:
-        import yaml
-
-        root = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except Exception:
-        return {}
-    out: dict[tuple, tuple[int, int]] = {}
-    if not isinstance(root, yaml.MappingNode):
-        return out
-    for key, val in root.value:
-        if getattr(key, "value", None) == "team" and isinstance(val, yaml.MappingNode):
-            for tk, _tv in val.value:
-                if tk.value == "formation":
-                    out[("team", "formation")] = (tk.start_mark.line + 1, tk.start_mark.column + 1)
-        if getattr(key, "value", None) != "plan" or not isinstance(val, yaml.SequenceNode):
-            continue
-        for k, item in enumerate(val.value):
-            out[("plan", k)] = (item.start_mark.line + 1, item.start_mark.column + 1)
-            if isinstance(item, yaml.MappingNode):
-                for fk, _fv in item.value:
-                    out[("plan", k, str(fk.value))] = (
-                        fk.start_mark.line + 1,
-                        fk.start_mark.column + 1,
-                    )
-    return out
+def _where(positions: SourceMap, *paths: tuple) -> tuple[int | None, int | None]:
+    """Line and column of the first of ``paths`` in the file (deepest present part)."""
+    for p in paths:
+        lc = positions.get(p)
+        if lc is not None:
+            return lc
+    return positions.locate(paths[-1]) if paths else (None, None)
 
 
-def _formation_reach(mission: Any, lines: dict[tuple, tuple[int, int]]) -> list[Problem]:
+def _formation_reach(mission: Any, positions: SourceMap) -> list[Problem]:
     """Every formation the plan reaches must be able to hold the payload (tied to its step)."""
     team = mission.team_params()
     out: list[Problem] = []
@@ -299,7 +296,7 @@ def _formation_reach(mission: Any, lines: dict[tuple, tuple[int, int]]) -> list[
             path, loc = "team.formation", ("team", "formation")
         else:
             path, loc = f"plan[{k}].gammas", ("plan", k, "gammas")
-        line, col = lines.get(loc, lines.get(loc[:2], (None, None)))
+        line, col = _where(positions, loc, loc[:2])
         msg = f"the payload cannot hang from this formation: {eq.reason}"
         out.append(Problem(ERROR, "plan", path, msg, line, col))
 
@@ -318,15 +315,28 @@ def check_plan(
     mission: Any, plan: Any, dt: float = 0.05
 ) -> tuple[FeasibilityReport, PlanSamples, SafetyLimits, Environment]:
     """Feasibility of a compiled plan of ``mission`` (see :func:`plan_samples`)."""
-    team = mission.team_params()
     env = environment(mission)
     lim = safety_limits(mission)
-    samples = plan_samples(plan, dt)
+    rep, samples, _ = _check_plan(mission, plan, dt)
+    return rep, samples, lim, env
+
+
+def _check_plan(
+    mission: Any, plan: Any, dt: float
+) -> tuple[FeasibilityReport, PlanSamples, list[int]]:
+    team = mission.team_params()
+    samples, label_steps = _plan_samples(plan, dt)
     pf, df = _wind_forces(mission, team, samples)
     rep = check_samples(
-        samples, team, env, lim, payload_force=pf, drone_ids=mission.ids, drone_force=df
+        samples,
+        team,
+        environment(mission),
+        safety_limits(mission),
+        payload_force=pf,
+        drone_ids=mission.ids,
+        drone_force=df,
     )
-    return rep, samples, lim, env
+    return rep, samples, label_steps
 
 
 def _summary(
@@ -388,35 +398,49 @@ def _summary(
 
 
 def validate_mission(
-    mission: Any, source: str = "<mission>", text: str | None = None, dt: float = 0.05
+    mission: Any,
+    source: str = "<mission>",
+    text: str | None = None,
+    dt: float = 0.05,
+    positions: SourceMap | None = None,
 ) -> ValidationReport:
-    """Compile and check a parsed mission; ``text`` (the file) gives findings their lines."""
+    """Compile and check a parsed mission. ``positions`` (from
+    :func:`~groundstation.mission.loader.parse_mission_with_positions`) or else ``text`` (the
+    file, parsed again for its positions) give findings their lines."""
     from groundstation.core.planning.reference import compile_plan
     from groundstation.core.planning.trajectory import PlanError
 
     report = ValidationReport(source)
-    lines = _step_lines(text)
-    report.problems += _formation_reach(mission, lines)
+    if positions is None:
+        positions = source_map(text, source) if text else SourceMap()
+    report.problems += _formation_reach(mission, positions)
     if report.problems:
         return report
     try:
         plan = compile_plan(mission)
-    except PlanError as e:
+    except ValueError as e:  # PlanError, or a numerically hopeless plan
+        if not isinstance(e, PlanError):
+            e = PlanError(f"cannot compile the plan: {e}")
         loc: tuple = ("plan",) if e.step is None else ("plan", e.step)
         if e.step is not None and e.field:
             loc = (*loc, e.field)
         path = "plan" if e.step is None else f"plan[{e.step}]" + (f".{e.field}" if e.field else "")
-        line, col = lines.get(loc, lines.get(loc[:2], (None, None)))
+        line, col = _where(positions, loc, loc[:2])
         report.problems.append(Problem(ERROR, "plan", path, str(e), line, col))
         return report
-    rep, samples, lim, _ = check_plan(mission, plan, dt)
+    lim = safety_limits(mission)
+    rep, samples, label_steps = _check_plan(mission, plan, dt)
     report.feasibility = rep
     for f in rep.findings:
         k = None
         if f.t is not None:
-            k = plan.phase_at(f.t).step
+            w = min(int(np.searchsorted(samples.t, f.t)), len(samples.t) - 1)
+            if samples.phase is not None and samples.t[w] == f.t:
+                k = label_steps[int(samples.phase[w])]
+            else:
+                k = plan.phase_at(f.t).step
         path = f"plan[{k}]" if k is not None else ""
-        line, col = lines.get(("plan", k), (None, None))
+        line, col = _where(positions, ("plan", k)) if k is not None else (None, None)
         report.problems.append(Problem(f.severity, "feasibility", path, f.message, line, col, f))
     report.summary = _summary(mission, plan, rep, samples, lim)
     return report
@@ -424,13 +448,11 @@ def validate_mission(
 
 def validate_text(text: str, source: str = "<mission>.yaml", dt: float = 0.05) -> ValidationReport:
     """Parse, compile and check mission text (YAML or JSON by ``source``'s suffix)."""
-    from groundstation.mission.loader import parse_mission
-
     try:
-        mission = parse_mission(text, source)
+        mission, positions = parse_mission_with_positions(text, source)
     except MissionError as e:
         return _schema_report(source, e.issues)
-    return validate_mission(mission, source, text, dt)
+    return validate_mission(mission, source, text, dt, positions)
 
 
 def validate_file(path: str | Path, dt: float = 0.05) -> ValidationReport:

@@ -261,3 +261,42 @@ def test_fuzz_mutated_valid_mission(path, value, as_json):
 def test_fuzz_truncated_and_spliced_text(cut, width):
     _check(YAML_TEXT[:cut] + YAML_TEXT[cut + width :], "fuzz.yaml")
     _check(YAML_TEXT[:cut], "fuzz.yml")
+
+
+# --- source map: field paths -> (line, column) ---------------------------------------------------
+
+
+def test_source_map_yaml_and_json():
+    from groundstation.mission.loader import parse_mission_with_positions, source_map
+
+    m, pos = parse_mission_with_positions(YAML_TEXT, "m.yaml")
+    assert isinstance(m, Mission)
+    lines = YAML_TEXT.splitlines()
+    assert pos.get(("plan", 2)) == (15, 5)  # the item starts at its first key
+    assert lines[15 - 1].strip() == "- type: formation"
+    assert pos.get(("plan", 2, "gammas")) == (16, 5)
+    assert pos.get(("plan", 2, "gammas", 2)) == (17, 7)  # YAML int key found by its text
+    assert pos.get(("team", "formation")) == (7, 3)
+    assert pos.get(("plan", 2, "colour")) is None and ("plan", 9) not in pos
+    assert pos.locate(("plan", 2, "colour")) == (15, 5)  # a missing field points at its parent
+    text = json.dumps(yaml.safe_load(YAML_TEXT), indent=1)
+    jl = text.splitlines()
+    _, jpos = parse_mission_with_positions(text, "m.json")
+    line, col = jpos.get(("plan", 2, "gammas", "2"))
+    assert jl[line - 1][col - 1 :].startswith('"2"')
+    line, col = jpos.get(("plan", 1))
+    assert jl[line - 1][col - 1] == "{"
+    # no validation needed for a map, and a broken file gives an empty one
+    assert source_map("version: 1\nplan: [{type: goto}]\n").get(("plan", 0, "type")) == (2, 9)
+    assert not source_map("version: [1\n") and source_map("x: [1\n").locate(("x",)) == (None, None)
+
+
+def test_load_mission_with_positions(tmp_path):
+    from groundstation.mission.loader import load_mission_with_positions
+
+    p = tmp_path / "m.yaml"
+    p.write_text(YAML_TEXT)
+    m, pos = load_mission_with_positions(p)
+    assert len(m.plan) == 4 and pos.get(("plan", 3)) == (19, 5)
+    with pytest.raises(MissionError):
+        load_mission_with_positions(tmp_path / "missing.yaml")

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from groundstation.cli import main
 from groundstation.mission.validate import validate_file, validate_text
@@ -223,3 +225,139 @@ def test_ten_minute_mission_is_fast(tmp_path: Path) -> None:
     elapsed = time.perf_counter() - t0
     assert rep.summary["duration_s"] >= 600
     assert elapsed < 3.0  # loose on shared CI cores; bench/bench_planning.py asserts nothing
+
+
+# --- where findings point -----------------------------------------------------------------------
+
+EXP2 = ROOT / "mission_files" / "paper_exp2_wind.yaml"
+
+
+def test_blend_during_goto_points_at_the_formation_step() -> None:
+    text = EXP2.read_text()
+    lines = text.splitlines()
+    # the with_next blend back to formation 1 swaps the followers' sides during the goto 'return'
+    bad = text.replace(
+        "gammas: {2: [1.0, 0.6, 0.0], 3: [1.0, -0.6, 0.0]}\n    with_next: true",
+        "gammas: {2: [1.65, -0.95, 0.0], 3: [1.65, 0.95, 0.0]}\n    with_next: true",
+    )
+    assert bad != text
+    rep = validate_text(bad, "swap.yaml")
+    sep = errors(rep, "separation")
+    assert len(sep) == 1
+    k = next(i for i, s in enumerate(yaml.safe_load(text)["plan"]) if s.get("with_next"))
+    step_line = next(i for i, x in enumerate(lines) if "name: to_formation1" in x)  # 0-based
+    assert sep[0].path == f"plan[{k}]" and sep[0].line == step_line  # the "- type:" line above
+    assert sep[0].message.startswith(
+        f"formation change 'to_formation1' (plan[{k}]) during goto 'return' (plan[{k + 1}]) at t="
+    )
+
+
+def test_reach_error_from_compile_plan_has_step_and_line() -> None:
+    from groundstation.core.planning.reference import compile_plan
+    from groundstation.core.planning.trajectory import PlanError
+    from groundstation.mission.loader import parse_mission_with_positions
+
+    text = EXP3B.read_text().replace("{2: [1.65, 0.95, 0.0], 3:", "{2: [2.65, 0.95, 0.0], 3:", 1)
+    mission, pos = parse_mission_with_positions(text, "far.yaml")
+    with pytest.raises(PlanError) as e:
+        compile_plan(mission)
+    assert (e.value.step, e.value.field) == (2, "gammas")
+    line = pos.get(("plan", e.value.step, e.value.field))[0]
+    assert text.splitlines()[line - 1].strip().startswith("gammas:")
+    rep = validate_text(text, "far.yaml")
+    assert [(p.path, p.line) for p in rep.errors] == [("plan[2].gammas", line)]
+
+
+# --- fuzzing the validator: anything in, a report with messages out ------------------------------
+
+_values = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-3, 5),
+    st.floats(-1e3, 1e3),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=6),
+    st.lists(st.floats(-4, 4), min_size=2, max_size=4),
+    st.dictionaries(st.sampled_from([2, 3, "2", "x"]), st.lists(st.floats(-3, 3), max_size=4)),
+)
+
+
+def _paths(node, prefix=()):
+    yield prefix
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(node, list):
+        for k, v in enumerate(node):
+            yield from _paths(v, (*prefix, k))
+
+
+_EXP3B_DOC = load(EXP3B)
+_EXP3B_PATHS = [p for p in _paths(_EXP3B_DOC) if p]
+
+
+def _check_report(rep) -> None:
+    assert isinstance(rep.ok, bool)
+    for p in rep.problems:
+        assert p.severity in ("error", "warning") and isinstance(p.message, str) and p.message
+        assert p.line is None or p.line >= 1
+    if rep.ok:
+        assert rep.summary["duration_s"] > 0
+    rep.format_text()
+    json.dumps(rep.to_dict(), default=str)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(_EXP3B_PATHS), _values, st.booleans())
+def test_fuzz_validator_mutated_mission(path, value, as_json) -> None:
+    data = copy.deepcopy(_EXP3B_DOC)
+    node = data
+    for part in path[:-1]:
+        node = node[part]
+    node[path[-1]] = value
+    if as_json:
+        text = json.dumps(data, allow_nan=True, default=str)
+        _check_report(validate_text(text, "fuzz.json", dt=0.2))
+    else:
+        _check_report(validate_text(yaml.safe_dump(data), "fuzz.yaml", dt=0.2))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.one_of(
+            st.fixed_dictionaries(
+                {
+                    "type": st.just("goto"),
+                    "target": st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+                },
+                optional={"duration": st.floats(0.1, 30), "max_speed": st.floats(0.05, 3)},
+            ),
+            st.fixed_dictionaries({"type": st.just("hold"), "duration": st.floats(0.1, 10)}),
+            st.fixed_dictionaries(
+                {
+                    "type": st.just("formation"),
+                    "gammas": st.dictionaries(
+                        st.sampled_from([2, 3]),
+                        st.lists(st.floats(-3, 3), min_size=3, max_size=3),
+                        min_size=1,
+                    ),
+                },
+                optional={"blend": st.floats(0.1, 10), "with_next": st.booleans()},
+            ),
+        ),
+        max_size=5,
+    )
+)
+def test_fuzz_validator_random_plans(steps) -> None:
+    data = copy.deepcopy(_EXP3B_DOC)
+    data["plan"] = [data["plan"][0], *steps, data["plan"][-1]]
+    _check_report(validate_text(yaml.safe_dump(data), "fuzz.yaml", dt=0.2))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 3000), st.integers(1, 30))
+def test_fuzz_validator_truncated_text(cut, width) -> None:
+    text = EXP3B.read_text()
+    cut = min(cut, len(text) - 1)
+    _check_report(validate_text(text[:cut] + text[cut + width :], "fuzz.yaml", dt=0.2))

@@ -24,6 +24,8 @@ class Blend:
     start: float
     duration: float
     gammas: Array
+    step: int | None = None
+    """Index of the plan step that asked for this blend (None when not from a plan)."""
 
     @property
     def end(self) -> float:

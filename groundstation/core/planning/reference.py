@@ -46,6 +46,9 @@ LIFT_BAND_ABOVE = 0.15
 """m above it where the slow lift ends (the payload is clear of the floor)."""
 DEFAULT_BLEND = 4.0
 """s, blend of a formation step that neither gives ``blend`` nor runs with the next step."""
+MIN_BLEND = 0.01
+"""s, shortest formation blend: anything shorter is a step in x_id (and below ~1e-12 s the
+trajectory builder would drop the segment altogether, so the samples would never see it)."""
 
 
 @dataclass(frozen=True)
@@ -179,13 +182,24 @@ class CompiledPlan:
 # --- compilation --------------------------------------------------------------------------------
 
 
-def hang_depth(gammas: Array, cable_lengths: Array, payload_mass: float) -> tuple[float, Array]:
-    """Static depth of the payload below level drones at offsets γ (and its (x, y) offset)."""
+def hang_depth(
+    gammas: Array,
+    cable_lengths: Array,
+    payload_mass: float,
+    step: int | None = None,
+    field: str | None = None,
+    what: str = "this formation",
+) -> tuple[float, Array]:
+    """Static depth of the payload below level drones at offsets γ (and its (x, y) offset).
+
+    Raises :class:`PlanError` carrying ``step`` and ``field`` (the plan step and field that set
+    the formation) when no point is within reach of every cable.
+    """
     X = np.asarray(gammas, dtype=float).copy()
     X[:, 2] = 0.0
     eq = hanging_equilibrium(X, cable_lengths, payload_mass)
     if not eq.ok:
-        raise PlanError(f"the payload cannot hang from this formation: {eq.reason}")
+        raise PlanError(f"the payload cannot hang from {what}: {eq.reason}", step, field)
     return float(-eq.pos[2]), np.asarray(eq.pos[:2], dtype=float)
 
 
@@ -267,7 +281,9 @@ def compile_plan(mission: Any) -> CompiledPlan:
         t0 = b.t
         kind = step.type
         if kind == "takeoff":
-            depth, off = hang_depth(gam, cables, m0)
+            depth, off = hang_depth(
+                gam, cables, m0, k, None, "the initial formation (team.formation)"
+            )
             payload_start = np.array([start[0] + off[0], start[1] + off[1], floor + r0])
             z_taut = floor + r0 + depth
             band = (max(z_taut - LIFT_BAND_BELOW, floor), z_taut + LIFT_BAND_ABOVE)
@@ -323,7 +339,14 @@ def compile_plan(mission: Any) -> CompiledPlan:
                         kf,
                         "blend",
                     )
-                blends.append(Blend(t0, Tb, new))
+                if Tb < MIN_BLEND:
+                    raise PlanError(
+                        f"the formation blend ({Tb:.3g} s) is shorter than {MIN_BLEND} s: a step "
+                        "in the drones' references",
+                        kf,
+                        "blend" if blend is not None else "with_next",
+                    )
+                blends.append(Blend(t0, Tb, new, kf))
                 gam = new
                 pending = None
                 blending = True
@@ -337,17 +360,24 @@ def compile_plan(mission: Any) -> CompiledPlan:
             for i, g in step.gammas.items():
                 if i in index and i != leader:
                     new[index[i]] = g
-            hang_depth(new, cables, m0)  # the payload must be able to hang from it
+            hang_depth(new, cables, m0, k, "gammas")  # the payload must be able to hang from it
             if step.with_next:
                 pending = (new, step.blend, k)
             else:
                 Tb = DEFAULT_BLEND if step.blend is None else float(step.blend)
-                blends.append(Blend(t0, Tb, new))
+                if Tb < MIN_BLEND:
+                    raise PlanError(
+                        f"the formation blend ({Tb:.3g} s) is shorter than {MIN_BLEND} s: a step "
+                        "in the drones' references",
+                        k,
+                        "blend",
+                    )
+                blends.append(Blend(t0, Tb, new, k))
                 b.hold(Tb)
                 gam = new
             phases.append(Phase(name_of(step, k), kind, t0, b.t, k))
         elif kind == "land":
-            depth, off = hang_depth(gam, cables, m0)
+            depth, off = hang_depth(gam, cables, m0, k)  # checked where γ was set; never fails
             x, y = float(b.pos[0]), float(b.pos[1])
             payload_landing = np.array([x + off[0], y + off[1], floor + r0])
             z_touch = floor + r0 + depth

@@ -292,6 +292,12 @@ class SegmentBuilder:
 
     def quintic_to(self, pos: ArrayLike, vel: ArrayLike, acc: ArrayLike, T: float) -> None:
         self.add(quintic_coeffs(self.pos, self.vel, self.acc, pos, vel, acc, T), T)
+        if T > 1e-12:
+            # the requested end state exactly: evaluating a short, steep quintic at T leaves
+            # round-off (~1e-11 m/s for 0.1 s) that a following hold would take for motion
+            self.pos = np.broadcast_to(np.asarray(pos, dtype=float), self.pos.shape).copy()
+            self.vel = np.broadcast_to(np.asarray(vel, dtype=float), self.pos.shape).copy()
+            self.acc = np.broadcast_to(np.asarray(acc, dtype=float), self.pos.shape).copy()
 
     def rest_to(self, pos: ArrayLike, T: float) -> None:
         """Minimum-jerk move to ``pos`` ending at rest (from the current state)."""

@@ -158,3 +158,34 @@ def test_sample_is_fast(plan):
         plan.sample(t)
     per_call = (time.perf_counter() - t0) / ts.size
     assert per_call < 100e-6  # ~6 µs on a quiet core; generous for a shared CI machine
+
+
+def test_unreachable_formation_error_names_its_step(mission):
+    doc = mission.to_document()
+    bad = copy.deepcopy(doc)
+    bad["plan"][6]["gammas"] = {"2": [2.6, 0.95, 0.0]}  # 2.6 m from the leader: 2 x 1.2 m cables
+    with pytest.raises(PlanError, match="cannot hang from this formation") as e:
+        compile_plan(Mission.model_validate(bad))
+    assert (e.value.step, e.value.field) == (6, "gammas")
+    bad = copy.deepcopy(doc)
+    bad["team"]["formation"]["2"] = [2.6, 0.6, 0.0]
+    with pytest.raises(PlanError, match=r"initial formation \(team.formation\)") as e:
+        compile_plan(Mission.model_validate(bad))
+    assert (e.value.step, e.value.field) == (0, None)
+
+
+def test_blends_know_their_plan_step(plan, mission):
+    steps = [k for k, s in enumerate(mission.plan) if s.type == "formation"]
+    assert [b.step for b in plan.formation.blends] == steps
+
+
+def test_too_short_blend_is_a_plan_error_not_a_step(mission):
+    bad = mission.to_document()
+    bad["plan"][6]["blend"] = 1e-200  # the builder would drop such a segment: a step in γ
+    with pytest.raises(PlanError, match="shorter than") as e:
+        compile_plan(Mission.model_validate(bad))
+    assert (e.value.step, e.value.field) == (6, "blend")
+    ok = mission.to_document()
+    ok["plan"][6]["blend"] = 0.1  # short but real: the builder's end state stays exactly at rest
+    p = compile_plan(Mission.model_validate(ok))
+    np.testing.assert_allclose(p.gammas_at(p.formation.blends[0].end + 1.0)[1], [1.65, 0.95, 0.0])
