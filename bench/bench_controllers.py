@@ -22,8 +22,8 @@ from groundstation.core.control import make_controller
 from groundstation.core.control.types import AttitudeCommand, NavState, Reference
 from groundstation.core.vehicle import paper_team
 
-REPEATS = 5
-"""Best of REPEATS: the machine is shared."""
+REPEATS = 25
+"""Best of REPEATS short batches: the machine is shared (a batch fits between preemptions)."""
 
 
 def _best_us(fn: Callable[[], object], calls: int) -> float:
@@ -63,9 +63,9 @@ def bench_controller(name: str, n: int, reference: bool) -> tuple[float, float]:
     ref = Reference.hold(np.tile([0.0, 0.0, 1.5], (n, 1)), np.full(n, 0.1))
     ctrl.reset(navs[0])
     cmd = AttitudeCommand(thrust=team.mass * frames.GRAVITY, euler=np.zeros((n, 3)))
-    calls = 2000 if n <= 10 else 300
+    calls = 200 if n <= 10 else 20
     if reference:
-        calls //= 10
+        calls //= 4
     it = [0]
 
     def force() -> None:
@@ -100,7 +100,7 @@ def bench_frames() -> None:
         frames.quat_to_euler_fast(q)
     print("\nframes helpers, n = 3 (µs per call)")
     for label, fn in cases:
-        print(f"  {label:28s} {_best_us(fn, 3000):8.2f}")
+        print(f"  {label:28s} {_best_us(fn, 200):8.2f}")
 
 
 def main() -> None:

@@ -202,3 +202,122 @@ def euler_enu_to_ned(eta: ArrayLike) -> Array:
 def euler_ned_to_enu(eta_ned: ArrayLike) -> Array:
     """MAVLink ZYX Euler angles (FRD in NED) → ours (FLU in ENU)."""
     return rot_to_euler(rot_ned_frd_to_enu_flu(euler_to_rot(eta_ned)))
+
+
+# --- Compiled variants for per-tick use on (n, ·) stacks ------------------------------------------
+#
+# Same formulas as the numpy functions above (results agree to rounding), one numba call for all n
+# rows instead of ~10-40 numpy calls on tiny arrays. Inputs of another shape fall back to the numpy
+# version. numba is imported, and the kernels compiled (cache=True), on first use only, so that
+# importing this module stays light.
+
+
+def _k_quat_to_rot(q: Array, R: Array) -> None:
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        R[i, 0, 0] = 1 - 2 * (y * y + z * z)
+        R[i, 0, 1] = 2 * (x * y - w * z)
+        R[i, 0, 2] = 2 * (x * z + w * y)
+        R[i, 1, 0] = 2 * (x * y + w * z)
+        R[i, 1, 1] = 1 - 2 * (x * x + z * z)
+        R[i, 1, 2] = 2 * (y * z - w * x)
+        R[i, 2, 0] = 2 * (x * z - w * y)
+        R[i, 2, 1] = 2 * (y * z + w * x)
+        R[i, 2, 2] = 1 - 2 * (x * x + y * y)
+
+
+def _k_quat_to_euler(q: Array, out: Array) -> None:
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        r00 = 1 - 2 * (y * y + z * z)
+        r10 = 2 * (x * y + w * z)
+        r20 = 2 * (x * z - w * y)
+        r21 = 2 * (y * z + w * x)
+        r22 = 1 - 2 * (x * x + y * y)
+        out[i, 0] = np.arctan2(r21, r22)
+        out[i, 1] = -np.arcsin(min(max(r20, -1.0), 1.0))
+        out[i, 2] = np.arctan2(r10, r00)
+
+
+def _k_euler_to_rot(eta: Array, R: Array) -> None:
+    for i in range(eta.shape[0]):
+        cphi, sphi = np.cos(eta[i, 0]), np.sin(eta[i, 0])
+        cth, sth = np.cos(eta[i, 1]), np.sin(eta[i, 1])
+        cpsi, spsi = np.cos(eta[i, 2]), np.sin(eta[i, 2])
+        R[i, 0, 0] = cpsi * cth
+        R[i, 0, 1] = cpsi * sth * sphi - spsi * cphi
+        R[i, 0, 2] = cpsi * sth * cphi + spsi * sphi
+        R[i, 1, 0] = spsi * cth
+        R[i, 1, 1] = spsi * sth * sphi + cpsi * cphi
+        R[i, 1, 2] = spsi * sth * cphi - cpsi * sphi
+        R[i, 2, 0] = -sth
+        R[i, 2, 1] = cth * sphi
+        R[i, 2, 2] = cth * cphi
+
+
+def _k_body_rates_to_euler_rates(eta: Array, w: Array, out: Array) -> None:
+    for i in range(eta.shape[0]):
+        cphi, sphi = np.cos(eta[i, 0]), np.sin(eta[i, 0])
+        cth, tth = np.cos(eta[i, 1]), np.tan(eta[i, 1])
+        p, q, r = w[i, 0], w[i, 1], w[i, 2]
+        out[i, 0] = p + (q * sphi + r * cphi) * tth
+        out[i, 1] = q * cphi - r * sphi
+        out[i, 2] = (q * sphi + r * cphi) / cth
+
+
+_KERNELS: dict[str, object] = {}
+
+
+def _kernel(name: str):
+    k = _KERNELS.get(name)
+    if k is None:
+        from numba import njit
+
+        k = _KERNELS[name] = njit(cache=True, error_model="numpy")(globals()[name])
+    return k
+
+
+def _rows(a: ArrayLike, width: int) -> Array | None:
+    a = np.asarray(a, dtype=float)
+    return a if a.ndim == 2 and a.shape[1] == width else None
+
+
+def quat_to_rot_fast(q: ArrayLike) -> Array:
+    """:func:`quat_to_rot` for an (n, 4) stack, compiled; other shapes use the numpy version."""
+    qa = _rows(q, 4)
+    if qa is None:
+        return quat_to_rot(q)
+    R = np.empty((qa.shape[0], 3, 3))
+    _kernel("_k_quat_to_rot")(qa, R)
+    return R
+
+
+def quat_to_euler_fast(q: ArrayLike) -> Array:
+    """:func:`quat_to_euler` for an (n, 4) stack, compiled; other shapes use the numpy version."""
+    qa = _rows(q, 4)
+    if qa is None:
+        return quat_to_euler(q)
+    out = np.empty((qa.shape[0], 3))
+    _kernel("_k_quat_to_euler")(qa, out)
+    return out
+
+
+def euler_to_rot_fast(eta: ArrayLike) -> Array:
+    """:func:`euler_to_rot` for an (n, 3) stack, compiled; other shapes use the numpy version."""
+    ea = _rows(eta, 3)
+    if ea is None:
+        return euler_to_rot(eta)
+    R = np.empty((ea.shape[0], 3, 3))
+    _kernel("_k_euler_to_rot")(ea, R)
+    return R
+
+
+def body_rates_to_euler_rates_fast(eta: ArrayLike, omega_body: ArrayLike) -> Array:
+    """:func:`body_rates_to_euler_rates` for (n, 3) stacks, compiled; other shapes use numpy."""
+    ea = _rows(eta, 3)
+    wa = _rows(omega_body, 3)
+    if ea is None or wa is None or ea.shape != wa.shape:
+        return body_rates_to_euler_rates(eta, omega_body)
+    out = np.empty_like(ea)
+    _kernel("_k_body_rates_to_euler_rates")(ea, wa, out)
+    return out

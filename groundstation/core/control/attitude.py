@@ -240,6 +240,7 @@ class AttitudeLoop:
         # Kernel caches (tuples, so that per-row resets of array attributes leave them alone).
         self._packed: tuple = (None, None, None, None)
         self._eso_last: tuple = (None, None, None)
+        self._trig: tuple = (np.full((n, 7), np.nan),)
 
     @property
     def D_hat(self) -> Array:
@@ -302,6 +303,10 @@ class AttitudeLoop:
             self._packed = packed = (self.inertia, self.tau_max, motor.tau, PA)
         tau_cmd = self.tau_cmd
         out = np.empty_like(tau_cmd)
+        trig = self._trig[0]
+        if trig.shape[0] != tau_cmd.shape[0]:
+            trig = np.full((tau_cmd.shape[0], 7), np.nan)
+            self._trig = (trig,)
         er_prev = self._er_prev
         have_prev = er_prev is not None
         if not have_prev:
@@ -324,7 +329,7 @@ class AttitudeLoop:
                 dt, euler, omega, euler_d, packed[3], self.k3, self.k4, self.k5,
                 self.cutoff_hz, self.torque_map == "exact", obs is not None,
                 E, x, y_prev, motor.y, tau_cmd, have_prev, er_prev, self._der,
-                self._prev_eta, self._prev_omega, out,
+                self._prev_eta, self._prev_omega, trig, out,
             )  # fmt: skip
         except (TypeError, NumbaError):  # gains of an unusual type: the reference handles them
             return None

@@ -201,6 +201,8 @@ def paper_force_step(
     ):
         return False
     a_obs = math.exp(-W3 * dt)
+    lag_tau = math.nan
+    a_m = frac = 0.0
     for i in range(n):
         if observer:
             # b = R(η) e3
@@ -214,7 +216,10 @@ def paper_force_step(
             b1 = spsi * sth * cphi - cpsi * sphi
             b2 = cth * cphi
             if dt > 0.0:
-                a_m, frac = _lag_coeffs(dt, P[i, PF_MOTOR])
+                tau_i = P[i, PF_MOTOR]
+                if tau_i != lag_tau:  # drones mostly share τ: one exp per distinct value
+                    lag_tau = tau_i
+                    a_m, frac = _lag_coeffs(dt, tau_i)
                 u = f_cmd[i]
                 y0 = motor_y[i]
                 f_mean = u + (y0 - u) * frac
@@ -313,13 +318,15 @@ def attitude_step(
     der: np.ndarray,
     prev_eta: np.ndarray,
     prev_omega: np.ndarray,
+    trig: np.ndarray,
     out_tau: np.ndarray,
 ) -> bool:
     """AttitudeLoop.step: ESO update (if ``observer`` and dt > 0) with the motor-lagged torque
     that acted, law (36), torque map (35)/exact, clamp. ``PA`` (n, 7) = inertia, tau_max,
     motor τ (see :func:`pack_attitude`); ``k3``, ``k4``, ``k5`` (3,) or (1 | n, 3). ``E`` (2, 5) the
     ESO's discretisation for this dt. ``er_prev`` receives e_r (its old content is used iff
-    ``have_er_prev``)."""
+    ``have_er_prev``). ``trig`` (n, 7) a private cache (φ, θ, cφ, sφ, cθ, sθ, tθ) of the last
+    attitude, used for ``prev_eta`` only when its angles match exactly (any content is safe)."""
     n = euler.shape[0]
     if not (
         PA.shape[0] == n
@@ -335,6 +342,8 @@ def attitude_step(
         and _ok2(der, n)
         and _ok2(prev_eta, n)
         and _ok2(prev_omega, n)
+        and trig.shape[0] == n
+        and trig.shape[1] == 7
         and _ok2(out_tau, n)
     ):
         return False
@@ -354,6 +363,8 @@ def attitude_step(
     ds = np.empty(3)
     er = np.empty(3)
     tm = np.empty(3)
+    lag_tau = math.nan
+    a_m = frac = 0.0
     for i in range(n):
         Ix = PA[i, 0]
         Iy = PA[i, 1]
@@ -368,19 +379,25 @@ def attitude_step(
         r = omega[i, 2]
         d0, d1, d2 = _b2e(cphi, sphi, cth, tth, p, q, r)
         if run_obs:
-            a_m, frac = _lag_coeffs(dt, PA[i, 6])
+            tau_i = PA[i, 6]
+            if tau_i != lag_tau:  # drones mostly share τ: one exp per distinct value
+                lag_tau = tau_i
+                a_m, frac = _lag_coeffs(dt, tau_i)
             for j in range(3):
                 u = tau_cmd[i, j]
                 y0 = motor_y[i, j]
                 tm[j] = u + (y0 - u) * frac
                 motor_y[i, j] = u + (y0 - u) * a_m
             # Euler acceleration of the mean torque, at the previous attitude and rates.
-            pc = math.cos(prev_eta[i, 0])
-            ps = math.sin(prev_eta[i, 0])
-            pct = math.cos(prev_eta[i, 1])
-            if exact_map:
+            if trig[i, 0] == prev_eta[i, 0] and trig[i, 1] == prev_eta[i, 1]:
+                pc, ps, pct, pst, ptt = trig[i, 2], trig[i, 3], trig[i, 4], trig[i, 5], trig[i, 6]
+            else:
+                pc = math.cos(prev_eta[i, 0])
+                ps = math.sin(prev_eta[i, 0])
+                pct = math.cos(prev_eta[i, 1])
                 pst = math.sin(prev_eta[i, 1])
                 ptt = math.tan(prev_eta[i, 1])
+            if exact_map:
                 wp = prev_omega[i, 0]
                 wq = prev_omega[i, 1]
                 wr = prev_omega[i, 2]
@@ -454,6 +471,13 @@ def attitude_step(
             out_tau[i, j] = t
             prev_eta[i, j] = euler[i, j]
             prev_omega[i, j] = omega[i, j]
+        trig[i, 0] = euler[i, 0]
+        trig[i, 1] = euler[i, 1]
+        trig[i, 2] = cphi
+        trig[i, 3] = sphi
+        trig[i, 4] = cth
+        trig[i, 5] = sth
+        trig[i, 6] = tth
     return True
 
 

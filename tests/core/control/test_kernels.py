@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from groundstation.core import frames
 from groundstation.core.control import (
     CascadeController,
     NoObserverController,
@@ -185,3 +186,23 @@ def test_closed_loop_fast_matches_reference(name: str) -> None:
     np.testing.assert_allclose(a.D_hat, b.D_hat, rtol=0, atol=1e-8)
     assert np.abs(a.pos[-1] - (p0 + np.array([0.3, -0.2, 0.4]))).max() < 0.05  # it flew there
     assert np.isfinite(a.thrust).all() and a.thrust.max() <= team.f_max[0] + 1e-12
+
+
+def test_frames_fast_variants_match_numpy() -> None:
+    rng = np.random.default_rng(6)
+    eta = rng.uniform(-1.5, 1.5, (50, 3)) * np.array([2.0, 1.0, 2.0])
+    w = rng.normal(0.0, 2.0, (50, 3))
+    q = frames.euler_to_quat(eta)
+    q_strided = np.concatenate([rng.normal(size=(50, 2)), q], axis=1)[:, 2:]  # not contiguous
+    np.testing.assert_allclose(frames.quat_to_rot_fast(q), frames.quat_to_rot(q), **TOL)
+    np.testing.assert_allclose(frames.quat_to_euler_fast(q), frames.quat_to_euler(q), **TOL)
+    np.testing.assert_allclose(frames.quat_to_euler_fast(q_strided), frames.quat_to_euler(q), **TOL)
+    np.testing.assert_allclose(frames.euler_to_rot_fast(eta), frames.euler_to_rot(eta), **TOL)
+    np.testing.assert_allclose(
+        frames.body_rates_to_euler_rates_fast(eta, w),
+        frames.body_rates_to_euler_rates(eta, w),
+        **TOL,
+    )
+    # Other shapes: the numpy version.
+    np.testing.assert_allclose(frames.quat_to_euler_fast(q[0]), frames.quat_to_euler(q[0]), **TOL)
+    np.testing.assert_allclose(frames.euler_to_rot_fast(eta[0]), frames.euler_to_rot(eta[0]), **TOL)
