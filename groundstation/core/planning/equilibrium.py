@@ -154,6 +154,38 @@ def hanging_equilibrium_many(
     F[:, 2] = -payload_mass * gravity
     if extra_force is not None:
         F = F + np.broadcast_to(np.asarray(extra_force, dtype=float), (B, 3))
+    if _kernel is not None and n <= _KERNEL_MAX_N and B > 0:
+        return _many_kernel(X, L, F)
+    return _many_numpy(X, L, F)
+
+
+_KERNEL_MAX_N = 8
+"""Largest team for the compiled kernel (its candidate count grows as n³; beyond, numpy)."""
+
+try:  # the compiled kernel when numba is installed (the project depends on it)
+    from groundstation.core.planning._eq_kernel import equilibrium_kernel as _kernel
+except ImportError:  # pragma: no cover
+    _kernel = None
+
+
+def _many_kernel(X: Array, L: Array, F: Array) -> EquilibriumBatch:
+    B, n, _ = X.shape
+    pos = np.empty((B, 3))
+    T = np.empty((B, n))
+    slack = np.empty((B, n))
+    taut = np.empty((B, n), dtype=bool)
+    ok = np.empty(B, dtype=bool)
+    cause = np.empty((B, 2), dtype=np.int64)
+    _kernel(  # type: ignore[misc]
+        np.ascontiguousarray(X), np.ascontiguousarray(L), np.ascontiguousarray(F),
+        pos, T, slack, taut, ok, cause,
+    )  # fmt: skip
+    return EquilibriumBatch(ok=ok, pos=pos, tensions=T, taut=taut, slack=slack, cause=cause)
+
+
+def _many_numpy(X: Array, L: Array, F: Array) -> EquilibriumBatch:
+    """The vectorised numpy path (reference implementation of the kernel)."""
+    B, n, _ = X.shape
     d, fnorm = _unit(F)
     no_force = fnorm <= 1e-12
     d[no_force] = (0.0, 0.0, -1.0)

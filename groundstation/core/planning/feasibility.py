@@ -186,6 +186,8 @@ def _emit(
     make: Callable[[int, int, float], Finding],
 ) -> None:
     """One finding per column and run of ``bad`` (T, K); the worst sample minimises ``score``."""
+    if not bad.any():  # the common case, cheaply
+        return
     t = samples.t
     for k in np.flatnonzero(bad.any(axis=0)):
         col = bad[:, k]
@@ -438,10 +440,10 @@ def check_samples(
 
     def track(key: str, vals: Array, mask: NDArray[np.bool_] | None = None) -> None:
         v = vals if mask is None else np.where(mask, vals, np.inf)
-        v = np.where(np.isnan(v), np.inf, v)
         if v.size == 0:
             return
-        flat = v.reshape(T_, -1).min(axis=1)
+        # per-sample minimum ignoring NaN (fmin keeps the non-NaN operand; all-NaN rows → inf)
+        flat = np.fmin.reduce(v.reshape(T_, -1), axis=1, initial=np.inf)
         k = int(np.argmin(flat))
         if np.isfinite(flat[k]) and (key not in mins or flat[k] < mins[key][0]):
             mins[key] = (float(flat[k]), float(t[k]))

@@ -152,7 +152,8 @@ class FormationPlanner:
     ) -> FormationDecision:
         """Check a blend from the current γ(t_now) to ``new_gammas`` (by drone id) over blend_s."""
         reasons: list[str] = []
-        target = self.gammas_at([t_now])[0][0].copy()
+        g0, gd0, gdd0 = (a[0] for a in self.gammas_at([t_now]))
+        target = g0.copy()
         for key, g in new_gammas.items():
             if key not in self.ids:
                 reasons.append(f"drone {key} is not in the team")
@@ -175,7 +176,6 @@ class FormationPlanner:
                 float("nan"), float("nan"), float("nan"),
             )  # fmt: skip
 
-        g0, gd0, gdd0 = (a[0] for a in self.gammas_at([t_now]))
         shape = (self.n * 3,)
         z = np.zeros(shape)
         coeffs = quintic_coeffs(

@@ -171,3 +171,31 @@ def test_scalar_path_matches_vectorised(n: int) -> None:
             np.testing.assert_array_equal(one.taut, many.taut[b])
         else:
             assert one.reason == many.reason(b)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5])
+def test_compiled_kernel_matches_numpy_path(n: int) -> None:
+    """The numba kernel behind hanging_equilibrium_many against the vectorised numpy path, on
+    random, level, coincident, unreachable and force-free configurations."""
+    from groundstation.core.planning import equilibrium as eqm
+
+    rng = np.random.default_rng(n)
+    for trial in range(12):
+        B = 40
+        X = rng.normal(size=(B, n, 3)) * rng.uniform(0.2, 2.0)
+        if trial % 4 == 0:
+            X[:, :, 2] = 1.8
+        if trial % 5 == 0 and n > 1:
+            X[:, 1] = X[:, 0]
+        L = rng.uniform(0.5, 2.0, size=(B, n))
+        F = rng.normal(size=(B, 3))
+        F[:, 2] -= 3.0
+        if trial % 6 == 0:
+            F[:4] = 0.0
+        a, b = eqm._many_kernel(X, L, F), eqm._many_numpy(X, L, F)
+        np.testing.assert_array_equal(a.ok, b.ok)
+        np.testing.assert_array_equal(a.cause, b.cause)
+        np.testing.assert_array_equal(a.taut, b.taut)
+        np.testing.assert_allclose(a.pos, b.pos, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(a.tensions, b.tensions, rtol=1e-6, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(a.slack, b.slack, atol=1e-9, equal_nan=True)
