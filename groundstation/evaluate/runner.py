@@ -20,6 +20,8 @@ import numpy as np
 
 from groundstation.core.control import make_controller
 from groundstation.core.control.types import AttitudeCommand, NavState, Reference
+from groundstation.core.frames import quat_to_euler_fast
+from groundstation.core.geometry import point_box_distance
 from groundstation.core.physics.world import World
 from groundstation.core.planning.reference import CompiledPlan, compile_plan
 from groundstation.evaluate.estimator import TeamNavigation
@@ -36,7 +38,7 @@ class RunConfig:
     seed: int = 0
     dt: float = 0.001
     log_rate_hz: float = 200.0
-    clearance_rate_hz: float = 5.0
+    clearance_rate_hz: float = 20.0
     settle_after_s: float = 2.0
     """Simulated time after the plan ends (drones disarmed on the floor)."""
     perfect_navigation: bool = False
@@ -94,10 +96,12 @@ def run_mission(
     per_log = max(1, round(1.0 / (cfg.log_rate_hz * dt)))
     per_clr = max(1, round(1.0 / (cfg.clearance_rate_hz * dt)))
     window = (plan.takeoff_end, min(plan.landing_start, total_s))
+    box_lo, box_hi = world.env.box_arrays()
 
     n = team.n
     rec = LogRecorder(total_steps // per_log + 2, n1, 1, list(plan.ids))
     nav = nav_src.update(0.0)
+    ref = ref0
     controller.reset(nav)
     cmd = AttitudeCommand(thrust=np.zeros(n), euler=np.zeros((n, 3)))
     tau = np.zeros((n, 3))
@@ -133,9 +137,9 @@ def run_mission(
             j_att += 1
             next_att = math.ceil(j_att * per_att - 1e-9)
         if k % per_log == 0:
-            _record(rec, t, plan, world, nav, cmd, controller, n1)
+            _record(rec, t, ref, world, nav, cmd, controller, n1)
         if k % per_clr == 0 and window[0] <= t <= window[1]:
-            min_payload_clr = min(min_payload_clr, _payload_clearance(world))
+            min_payload_clr = min(min_payload_clr, _payload_clearance(world, box_lo, box_hi))
         if progress is not None and t >= next_progress:
             progress(t, total_s)
             next_progress += 1.0
@@ -185,7 +189,7 @@ def _tile(ref: Reference, teams: int) -> Reference:
 def _record(
     rec: LogRecorder,
     t: float,
-    plan: CompiledPlan,
+    ref: Reference,
     world: World,
     nav: NavState,
     cmd: AttitudeCommand,
@@ -193,15 +197,13 @@ def _record(
     n1: int,
 ) -> None:
     """Record team 0 (the first n1 drones and payload 0)."""
-    ref = plan.sample(t)
-    wind = world.wind_drones[:n1]
     rec.record(
         t=t,
-        ref_pos=ref.pos,
-        ref_vel=ref.vel,
+        ref_pos=ref.pos[:n1],
+        ref_vel=ref.vel[:n1],
         pos=world.drone_pos[:n1],
         est_pos=nav.pos[:n1],
-        euler=world.drone_euler[:n1],
+        euler=quat_to_euler_fast(world.drone_quat[:n1]),
         euler_cmd=cmd.euler[:n1],
         thrust_cmd=cmd.thrust[:n1],
         payload_pos=world.payload_pos[:1],
@@ -209,16 +211,21 @@ def _record(
         force_dist_est=controller.force_disturbance()[:n1],
         force_dist_true=world.true_force_disturbance()[:n1],
         torque_dist_est=controller.torque_disturbance()[:n1],
-        wind_speed=np.linalg.norm(wind, axis=-1),
+        wind_speed=np.linalg.norm(world.wind_drones[:n1], axis=-1),
     )
 
 
-def _payload_clearance(world: World) -> float:
+def _payload_clearance(world: World, box_lo: np.ndarray, box_hi: np.ndarray) -> float:
     """Team 0's payload clearance against obstacles, ceiling and floor while flying."""
-    c = world.clearances()
-    vals = [float(np.min(c.payload_box[0]))] if c.payload_box.shape[1] else []
-    vals += [float(c.payload_floor[0]), float(c.payload_ceiling[0])]
-    return min(vals)
+    p = world.payload_pos[0]
+    r = float(world.team.payload_radius[0])
+    env = world.env
+    c = p[2] - r - env.floor_z
+    if env.ceiling_z is not None:
+        c = min(c, env.ceiling_z - p[2] - r)
+    if box_lo.shape[0]:
+        c = min(c, float(np.min(point_box_distance(p[None, :], box_lo, box_hi))) - r)
+    return float(c)
 
 
 def _collision_dict(c: Any, ids: list[int]) -> dict[str, object]:
