@@ -32,6 +32,59 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model", choices=("core", "rigid"), default="core", help="physics: core world or rigid"
     )
+    bus = parser.add_argument_group(
+        "bus",
+        "mocap poses are published on Zenoh (gs/<team>/drone/<id>/pose, gs/<team>/payload/1/pose) "
+        "unless --mocap-direct is given without any bus option",
+    )
+    bus.add_argument("--bus", default=None, help="Zenoh JSON5 config file (router, TLS, ...)")
+    bus.add_argument(
+        "--bus-connect",
+        action="append",
+        default=None,
+        help="Zenoh endpoint to connect to (default tcp/127.0.0.1:7447); repeatable",
+    )
+    bus.add_argument(
+        "--bus-listen",
+        action="append",
+        default=None,
+        help="endpoint to listen on (default tcp/127.0.0.1:0: an ephemeral loopback port, so "
+        "that companions reach the SITL directly; a peer-mode hub does not forward between the "
+        "peers connected to it)",
+    )
+    bus.add_argument("--team", default="team1", help="team name in the bus keys")
+    bus.add_argument("--no-bus", action="store_true", help="do not publish mocap on the bus")
+    bus.add_argument(
+        "--debug-truth",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="TEST/DEBUG ONLY, not for flight: also publish the simulator's ground truth "
+        "(positions, velocities, true force disturbance) on gs/<team>/sim/truth at HZ",
+    )
+
+
+EPHEMERAL = "tcp/127.0.0.1:0"
+"""The SITL's default listen endpoint. Zenoh peers connected to the same peer-mode hub learn of each
+other by gossip but can only connect directly to a peer that listens; the hub does not forward
+between them. Listening on an ephemeral loopback port lets every companion open a direct link to
+the SITL for its poses (no traffic leaves the machine)."""
+
+
+def bus_config(args: argparse.Namespace):
+    """The SITL's Zenoh config from the command line, or None when it should not publish."""
+    from groundstation.bus.session import DEFAULT_ENDPOINT, BusConfig
+
+    asked = bool(args.bus or args.bus_connect or args.bus_listen or args.debug_truth > 0)
+    if args.no_bus or (args.mocap_direct and not asked):
+        return None
+    if args.bus:
+        return BusConfig(
+            config_file=args.bus, connect=args.bus_connect or (), listen=args.bus_listen or ()
+        )
+    return BusConfig(
+        connect=args.bus_connect or [DEFAULT_ENDPOINT], listen=args.bus_listen or [EPHEMERAL]
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,6 +105,14 @@ def run(args: argparse.Namespace) -> int:
     )
     links = LinkConfig(host=args.host, base_port=args.base_port, stride=args.port_stride)
     runner = SitlRunner(sim, links, speed=args.speed)
+    cfg = bus_config(args)
+    publisher = None
+    if cfg is not None:
+        from groundstation.sitl.publish import MocapPublisher
+
+        publisher = MocapPublisher(
+            sim, cfg, team=args.team, speed=args.speed, truth_hz=args.debug_truth
+        )
 
     async def main() -> int:
         await runner.open()
@@ -67,11 +128,18 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             )
         mode = "mocap-direct" if args.mocap_direct else "external navigation from the companion"
+        if publisher is not None:
+            where = ", ".join([*cfg.connect, *cfg.listen]) or str(cfg.config_file)
+            print(f"mocap on the bus: gs/{args.team}/drone/<id>/pose via {where}", flush=True)
+            if args.debug_truth > 0:
+                print(f"DEBUG truth on gs/{args.team}/sim/truth (not for flight)", flush=True)
         print(f"SITL running ({mode}, speed {args.speed:g}); Ctrl-C stops", flush=True)
         try:
             st = await runner.run(args.duration)
         finally:
             runner.close()
+            if publisher is not None:
+                publisher.close()
         print(
             f"stopped after {st.wall:.1f} s: {st.periods} control periods, {st.overruns} overruns, "
             f"CPU {100 * st.cpu_fraction:.0f}% of a core",

@@ -71,9 +71,12 @@ class CompanionConfig:
     fc_timeout: float = 1.0
     ext_nav: str = "vision"
     """'vision' (VISION_POSITION_ESTIMATE) or 'mocap' (ATT_POS_MOCAP)."""
-    mav_sysid: int = 255
+    mav_sysid: int | None = None
     mav_compid: int = 191
-    """We speak as the GCS system id (SYSID_MYGCS) from the onboard-computer component."""
+    """We speak as a component of the drone's own system (sysid = ``drone_id`` unless set) with
+    MAV_COMP_ID_ONBOARD_COMPUTER (191), as companion computers do. Not as SYSID_MYGCS (255):
+    ArduPilot counts any heartbeat from SYSID_MYGCS as the ground station's, so a companion
+    speaking as 255 would mask the flight controller's GCS failsafe."""
     spin: float = 0.0
 
 
@@ -115,9 +118,10 @@ class Companion:
         self.pose_filter = SequenceFilter(max_age=0.3)
         self.cmd_filter = SequenceFilter(max_age=2.0)
         self._lock = threading.Lock()
-        self._mav = mavlink.MAVLink(None, cfg.mav_sysid, cfg.mav_compid)
+        sysid = cfg.drone_id if cfg.mav_sysid is None else cfg.mav_sysid
+        self._mav = mavlink.MAVLink(None, sysid, cfg.mav_compid)
         self._mav.robust_parsing = True
-        self._parser = mavlink.MAVLink(None, cfg.mav_sysid, cfg.mav_compid)
+        self._parser = mavlink.MAVLink(None, sysid, cfg.mav_compid)
         self._parser.robust_parsing = True
         self._sock: socket.socket | None = None
         self._stampers = {k: c.Stamper(self.id) for k in keys.Kind}

@@ -393,7 +393,9 @@ class FlightController:
             return []
 
     def _on_heartbeat(self, link: int, msg: MAVLink_message, now: float) -> list[Outgoing]:
-        if msg.type == M.MAV_TYPE_GCS and msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
+        # ArduPilot (GCS_MAVLINK::handle_heartbeat): any heartbeat from system SYSID_MYGCS counts as
+        # the ground station's, whatever its MAV_TYPE; companions use the vehicle's own system id
+        if msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
             self.last_gcs_hb = now
             if self.failsafe_gcs:
                 self.failsafe_gcs = False

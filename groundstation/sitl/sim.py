@@ -129,6 +129,8 @@ class SitlSim:
         self._baro_drift = np.zeros(n)
         self.mocap_listeners: list[Callable[[MocapFrame], None]] = []
         """Called with every mocap frame (the SITL publishes these for the ground station)."""
+        self.step_listeners: list[Callable[[], None]] = []
+        """Called after every control period (e.g. the test-only truth publisher)."""
 
     @property
     def t(self) -> float:
@@ -252,6 +254,8 @@ class SitlSim:
         for i, fc in enumerate(self.fcs):
             fc.thrust_out = float(thrust[i])
         self.model.step(thrust, tau, self.steps_per_period)
+        for cb in self.step_listeners:
+            cb()
         return out
 
     def _on_mocap(self, frame: MocapFrame, t: float) -> None:
