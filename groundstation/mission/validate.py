@@ -30,6 +30,8 @@ from groundstation.core.planning.feasibility import (
 from groundstation.mission.errors import MissionError, MissionIssue
 from groundstation.mission.loader import SourceMap, parse_mission_with_positions, source_map
 
+MAX_DURATION = 86400.0
+"""s: longer plans are rejected rather than sampled (a typo like ``duration: 4e61``)."""
 BLEND_SAMPLES = 61
 """Minimum number of samples along every formation blend."""
 
@@ -418,7 +420,7 @@ def validate_mission(
         return report
     try:
         plan = compile_plan(mission)
-    except ValueError as e:  # PlanError, or a numerically hopeless plan
+    except (ValueError, ArithmeticError) as e:  # PlanError, or a numerically hopeless plan
         if not isinstance(e, PlanError):
             e = PlanError(f"cannot compile the plan: {e}")
         loc: tuple = ("plan",) if e.step is None else ("plan", e.step)
@@ -427,6 +429,13 @@ def validate_mission(
         path = "plan" if e.step is None else f"plan[{e.step}]" + (f".{e.field}" if e.field else "")
         line, col = _where(positions, loc, loc[:2])
         report.problems.append(Problem(ERROR, "plan", path, str(e), line, col))
+        return report
+    if not plan.duration <= MAX_DURATION:
+        msg = (
+            f"the plan lasts {plan.duration:.3g} s; the validator checks plans of up to "
+            f"{MAX_DURATION:.0f} s (24 h)"
+        )
+        report.problems.append(Problem(ERROR, "plan", "plan", msg, *_where(positions, ("plan",))))
         return report
     lim = safety_limits(mission)
     rep, samples, label_steps = _check_plan(mission, plan, dt)

@@ -361,3 +361,11 @@ def test_fuzz_validator_truncated_text(cut, width) -> None:
     text = EXP3B.read_text()
     cut = min(cut, len(text) - 1)
     _check_report(validate_text(text[:cut] + text[cut + width :], "fuzz.yaml", dt=0.2))
+
+
+@pytest.mark.parametrize("duration", [4.476546622757236e61, 1e6])
+def test_absurd_durations_are_plan_errors(duration: float) -> None:
+    doc = load(EXP3B)
+    doc["plan"][3]["duration"] = duration  # found by the fuzzer: overflowed / would sample forever
+    rep = validate_text(yaml.safe_dump(doc), "long.yaml")
+    assert not rep.ok and [p.source for p in rep.errors] == ["plan"]
