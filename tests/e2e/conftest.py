@@ -144,11 +144,14 @@ def start_sitl(procs: Procs, ports: Ports, mission: Path, team: str, *extra: str
     )  # fmt: skip
 
 
-def start_companion(procs: Procs, ports: Ports, drone: int, team: str, mission: Path, *extra):
+def start_companion(
+    procs: Procs, ports: Ports, drone: int, team: str, mission: Path | None, *extra: str
+) -> Proc:
+    more = ("--mission", str(mission)) if mission is not None else ()
     return procs.start(
         f"companion{drone}", "companion", "--id", str(drone),
         "--fc", f"udpout:127.0.0.1:{ports.companion_port(drone)}",
-        "--bus-connect", ports.hub, "--team", team, "--mission", str(mission), *extra,
+        "--bus-connect", ports.hub, "--team", team, *more, *extra,
     )  # fmt: skip
 
 
