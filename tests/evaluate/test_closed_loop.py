@@ -1,7 +1,8 @@
 """Closed-loop acceptance on the paper's experiments 1 and 2 (issue 2).
 
-Each flight is simulated once per session and shared by the tests that read it. The default (CI)
-subset flies seed 0; ``-m slow`` adds seeds 1 and 2 and the cascade baseline.
+Each flight is simulated once per session and shared by the tests that read it (about 10 s of
+wall time per flight). Three seeds: the seed drives wind gusts, the blower's fluctuation and every
+sensor's noise, latency jitter and dropouts.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2] / "mission_files"
 EXP1 = ROOT / "paper_exp1_dynamic_formation.yaml"
 EXP2 = ROOT / "paper_exp2_wind.yaml"
 
-SEEDS = [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)]
+SEEDS = [0, 1, 2]
 
 
 @cache
@@ -127,8 +128,31 @@ def test_exp2_no_observer_sags_as_the_closed_form_predicts() -> None:
             np.testing.assert_allclose(measured, predicted, rtol=0.10, err_msg=name)
 
 
-@pytest.mark.slow
+@pytest.mark.parametrize("seed", SEEDS)
+def test_exp2_paper_meets_the_twice_as_good_goal(seed: int) -> None:
+    """The project's goal, twice the paper's bar: max < 5 cm and RMS < 2 cm in the wind."""
+    m = flight(EXP2, "paper", seed).metrics
+    assert m.worst_max_error_m < 0.05, m.worst_max_error_m
+    assert m.worst_rms_error_m < 0.02, m.worst_rms_error_m
+
+
 def test_cascade_reported_beside_the_others() -> None:
-    cascade = flight(EXP2, "cascade", 0)
-    assert cascade.metrics.collisions == []
-    assert cascade.metrics.worst_max_error_m < 0.5
+    """The stock-autopilot cascade flies the same mission; it sits between the two (reported)."""
+    cascade = flight(EXP2, "cascade", 0).metrics
+    paper = flight(EXP2, "paper", 0).metrics
+    base = flight(EXP2, "no-observer", 0).metrics
+    assert cascade.collisions == []
+    assert paper.worst_rms_error_m < cascade.worst_rms_error_m < base.worst_rms_error_m
+
+
+@pytest.mark.parametrize(
+    "name", ["paper_exp3a_vertical_slit.yaml", "paper_exp3b_ceiling_wall.yaml"]
+)
+def test_obstacle_missions_fly_clear(name: str) -> None:
+    """Issue 3: every shipped mission flies in evaluate with no collision; exp3b's formation 2
+    carries the payload over the wall (the validator rejects formation 1 there)."""
+    r = flight(ROOT / name, "paper", 0)
+    assert r.metrics.collisions == []
+    assert r.metrics.payload.min_clearance_m is not None
+    assert r.metrics.payload.min_clearance_m > 0.2
+    assert r.metrics.worst_max_error_m < 0.05
