@@ -1,11 +1,31 @@
 """The companion process's I/O shell: Zenoh bus ↔ pure core ↔ MAVLink (UDP) flight controller.
 
 Threads: the asyncio loop owns the bus (Zenoh callbacks are bridged in with
-``call_soon_threadsafe``) and the MAVLink receive path (a DatagramProtocol feeding pymavlink's
-parser, filtered by source system); one real-time thread runs the 400 Hz force loop on absolute
-deadlines (:func:`groundstation.companion.scheduler.run_loop`; asyncio's timers round to 1 ms) and
-sends SET_ATTITUDE_TARGET on the same UDP socket. Shared state is a few references swapped
-atomically plus one lock around the supervisor and the MAVLink encoder.
+``call_soon_threadsafe``), telemetry, heartbeats, commands and the flight controller's low-rate
+messages. One real-time thread owns the flight controller's UDP socket for receiving and runs the
+force loop (:meth:`Companion._rt_run`); everything is sent on that one connected socket. Shared
+state is a few references swapped atomically plus one lock around the supervisor and the MAVLink
+encoder.
+
+Loop timing (event-driven, paced at 400 Hz):
+
+- The real-time thread blocks in ``select`` on the socket until a datagram arrives or the next
+  fallback deadline passes (no polling, µs timeouts). It parses what arrived (pymavlink, filtered by
+  source system); LOCAL_POSITION_NED, ATTITUDE and HIGHRES_IMU are handled on the thread (plain
+  floats), anything else is handed to the asyncio loop.
+- A control input is complete when a position sample (LOCAL_POSITION_NED) and an attitude sample
+  (ATTITUDE) have both arrived since the last one, in either order. The force step runs at once on
+  it and SET_ATTITUDE_TARGET goes out (state → target in well under 1 ms), so the loop's cadence is
+  the flight controller's 400 Hz stream and its clock (the samples carry time_boot_ms; the observer
+  integrates the FC's own intervals).
+- Pacing: the :class:`~groundstation.companion.scheduler.RateScheduler` is re-anchored at every
+  event step (``sync``): its next deadline is one period later. An input completing sooner than
+  ``MIN_EVENT_GAP`` periods after the last event step waits until then (a stream faster than
+  400 Hz is not followed; a burst of late samples gives one step on the newest). If no complete
+  input has come by the deadline plus ``FALLBACK_GRACE`` periods (stream slower than 400 Hz, an
+  ATTITUDE missing, a late sample) the step runs anyway on the latest state,
+  as a clock-driven loop would, and the following fallback ticks keep absolute deadlines
+  t_k = t_0 + k·T (drift-free) until the stream is back.
 
 Commands (arm, disarm, mode, take-off, land) are relayed by the companion from the bus to its flight
 controller as COMMAND_LONG, and answered on the bus with the flight controller's COMMAND_ACK.
@@ -16,6 +36,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import select
 import socket
 import threading
 import time
@@ -23,22 +44,21 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from groundstation.bus import codec as c
 from groundstation.bus import keys
 from groundstation.bus.filter import SequenceFilter
 from groundstation.bus.session import AsyncBus, BusConfig, member_config
+from groundstation.companion._mavfast import decode_hot, fields_of, pack_set_attitude_target
 from groundstation.companion.control import (
     TYPE_MASK_IGNORE_RATES,
     FcState,
     ForceLoop,
-    acc_from_highres_imu,
-    attitude_from_mavlink,
-    pos_vel_from_local_ned,
+    acc_from_highres_imu_f,
+    attitude_from_mavlink_f,
 )
-from groundstation.companion.scheduler import Decimator, PeriodStats, run_loop
+from groundstation.companion.scheduler import Decimator, PeriodStats, RateScheduler
 from groundstation.companion.supervisor import SetpointSupervisor
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.frames import enu_to_ned, euler_enu_to_ned, quat_to_euler
@@ -51,6 +71,12 @@ MODE_LAND = 9
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_DENIED = 2
 MAV_RESULT_FAILED = 4
+
+FALLBACK_GRACE = 0.5
+"""Periods past the deadline the loop waits for a complete input before stepping on the latest."""
+MIN_EVENT_GAP = 0.75
+_ZERO3 = (0.0, 0.0, 0.0)
+"""Periods an event step must be after the previous step (inputs faster than this wait)."""
 
 
 @dataclass
@@ -89,18 +115,11 @@ class Counters:
     targets_sent: int = 0
     poses_forwarded: int = 0
     latency: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
-    """State arrival → SET_ATTITUDE_TARGET sent, s."""
-
-
-class _FcProtocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: Companion) -> None:
-        self.owner = owner
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.owner._on_fc_datagram(data)
-
-    def error_received(self, exc: Exception) -> None:
-        """ICMP port unreachable while the flight controller is down: the link timer reports it."""
+    """State arrival (the datagram that opened the input) → SET_ATTITUDE_TARGET sent, s."""
+    steps_event: int = 0
+    """Force steps run on a completed input."""
+    steps_fallback: int = 0
+    """Force steps run on the deadline (no complete input in time)."""
 
 
 class Companion:
@@ -126,8 +145,20 @@ class Companion:
         self._sock: socket.socket | None = None
         self._stampers = {k: c.Stamper(self.id) for k in keys.Kind}
         self.state: FcState | None = None
-        self._att = (np.zeros(3), np.zeros(3))
-        self._acc = np.zeros(3)
+        self._att: tuple[Any, Any] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._acc: Any = (0.0, 0.0, 0.0)
+        self._pos_vel: tuple[Any, Any] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._pos_rx = 0.0
+        self._pos_tb = -1
+        self._pos_pending = False
+        self._att_fresh = False
+        self._restart_pending = False
+        self._link_pending = False
+        self._rt_handlers = {
+            "LOCAL_POSITION_NED": self._rt_LOCAL_POSITION_NED,
+            "ATTITUDE": self._rt_ATTITUDE,
+            "HIGHRES_IMU": self._rt_HIGHRES_IMU,
+        }
         self.fc_last_rx: float | None = None
         self.fc_link_up = False
         self.fc_time_boot = -1.0
@@ -150,8 +181,10 @@ class Companion:
         sock = self._sock
         if sock is None:
             return
+        mav = self._mav
         with self._lock:
-            data = msg.pack(self._mav)
+            data = msg.pack(mav)
+            mav.seq = (mav.seq + 1) % 256  # as MAVLink.send does: the FC counts gaps as losses
         with contextlib.suppress(OSError):
             sock.send(data)
 
@@ -196,13 +229,26 @@ class Companion:
 
     # --- flight-controller input ------------------------------------------------------------
 
-    def _on_fc_datagram(self, data: bytes) -> None:
+    def _on_fc_datagram(self, data: bytes, now: float) -> bool:
+        """Real-time thread: one datagram received at ``now``; True if it completed an input."""
+        hot = decode_hot(data)
+        if hot is not None:  # the common case: one 400 Hz state message (CRC checked)
+            name, sysid, _, values = hot
+            if sysid != self.id:
+                self.counters.fc_wrong_sys += 1
+                return False
+            self.counters.fc_rx += 1
+            self.fc_last_rx = now
+            if not self.fc_link_up and not self._link_pending:
+                self._link_pending = True
+                self._to_loop(self._on_link_up)
+            return self._rt_handlers[name](values, now)
         try:
             msgs = self._parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some corrupt frames even when robust
             self.counters.fc_bad += 1
-            return
-        now = time.monotonic()
+            return False
+        ready = False
         for m in msgs:
             t = m.get_type()
             if t == "BAD_DATA":
@@ -213,13 +259,37 @@ class Companion:
                 continue
             self.counters.fc_rx += 1
             self.fc_last_rx = now
-            if not self.fc_link_up:
-                self.fc_link_up = True
-                self.event(c.EventCode.FC_LINK_UP, f"flight controller {self.id} link up")
-                self._request_streams()
+            if not self.fc_link_up and not self._link_pending:
+                self._link_pending = True
+                self._to_loop(self._on_link_up)
+            rt = self._rt_handlers.get(t)
+            if rt is not None:
+                ready = rt(fields_of(m), now) or ready
+                continue
             handler = getattr(self, f"_fc_{t}", None)
             if handler is not None:
-                handler(m, now)
+                self._to_loop(handler, m, now)
+        return ready
+
+    def _to_loop(self, fn: Any, *args: Any) -> None:
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):  # loop closed: shutting down
+                loop.call_soon_threadsafe(fn, *args)
+
+    def _on_link_up(self) -> None:
+        self._link_pending = False
+        if not self.fc_link_up:
+            self.fc_link_up = True
+            self.event(c.EventCode.FC_LINK_UP, f"flight controller {self.id} link up")
+            self._request_streams()
+
+    def _on_fc_restart(self) -> None:
+        self.counters.fc_restarts += 1
+        self.event(c.EventCode.FC_LINK_UP, "flight controller restarted", 4)
+        self._stop_control("flight controller restarted")
+        self._request_streams()
+        self._restart_pending = False
 
     def _fc_HEARTBEAT(self, m: Any, now: float) -> None:
         if m.get_srcComponent() != 1:
@@ -236,25 +306,43 @@ class Companion:
             if not armed and self.controlling:
                 self._stop_control("disarmed")
 
-    def _fc_ATTITUDE(self, m: Any, now: float) -> None:
-        self._att = attitude_from_mavlink(
-            m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed
-        )
+    # real-time thread: the control input (plain floats; values in _mavfast.FIELDS order)
 
-    def _fc_HIGHRES_IMU(self, m: Any, now: float) -> None:
-        self._acc = acc_from_highres_imu(m.xacc, m.yacc, m.zacc, self._att[0])
+    def _rt_ATTITUDE(self, v: tuple, now: float) -> bool:
+        self._att = attitude_from_mavlink_f(*v)
+        if self._pos_pending:  # the position sample came first: this completes the input
+            self._pos_pending = False
+            self._build_state()
+            return True
+        self._att_fresh = True
+        return False
 
-    def _fc_LOCAL_POSITION_NED(self, m: Any, now: float) -> None:
-        t_fc = m.time_boot_ms / 1000.0
-        if t_fc + 1.0 < self.fc_time_boot:
-            self.counters.fc_restarts += 1
-            self.event(c.EventCode.FC_LINK_UP, "flight controller restarted", 4)
-            self._stop_control("flight controller restarted")
-            self._request_streams()
+    def _rt_HIGHRES_IMU(self, v: tuple, now: float) -> bool:
+        self._acc = acc_from_highres_imu_f(v[0], v[1], v[2], self._att[0])
+        return False
+
+    def _rt_LOCAL_POSITION_NED(self, v: tuple, now: float) -> bool:
+        tb, x, y, z, vx, vy, vz = v
+        t_fc = tb / 1000.0
+        if t_fc + 1.0 < self.fc_time_boot and not self._restart_pending:
+            self._restart_pending = True  # no force step until the loop has stopped control
+            self._to_loop(self._on_fc_restart)
         self.fc_time_boot = t_fc
-        pos, vel = pos_vel_from_local_ned(m.x, m.y, m.z, m.vx, m.vy, m.vz)
-        euler, omega = self._att
-        self.state = FcState(pos, vel, euler, omega, self._acc, t_fc, now)
+        self._pos_vel = ((y, x, -z), (vy, vx, -vz))
+        self._pos_rx, self._pos_tb = now, tb
+        self._build_state()  # with the latest attitude, in case none follows
+        if self._att_fresh:  # the attitude sample came first: complete
+            self._att_fresh = False
+            self._pos_pending = False
+            return True
+        self._pos_pending = True
+        return False
+
+    def _build_state(self) -> None:
+        (pos, vel), (euler, omega) = self._pos_vel, self._att
+        self.state = FcState(
+            pos, vel, euler, omega, self._acc, self._pos_tb / 1000.0, self._pos_rx, self._pos_tb
+        )
 
     def _fc_SYS_STATUS(self, m: Any, now: float) -> None:
         if m.voltage_battery != 65535:
@@ -373,6 +461,51 @@ class Companion:
                 )
             )  # fmt: skip
 
+    def _rt_run(self, stop: threading.Event) -> None:
+        """The real-time thread: flight-controller receive and the force loop, until ``stop``.
+
+        Event-driven with the 400 Hz deadline as pacing and fallback (module docstring)."""
+        sock = self._sock
+        assert sock is not None
+        clock = time.monotonic
+        rate = self.cfg.gains.force_rate_hz
+        sched = RateScheduler(rate, clock())
+        self.sched = sched
+        grace = FALLBACK_GRACE * sched.period
+        min_gap = MIN_EVENT_GAP * sched.period
+        spin = self.cfg.spin
+        recv, rlist, wait_readable = sock.recv, [sock], select.select
+        on_datagram, step, counters = self._on_fc_datagram, self._control_step, self.counters
+        last = last_event = sched.t0
+        ready = False  # a complete input not yet stepped on
+        while not stop.is_set():
+            due = last_event + min_gap if ready else sched.next_deadline + grace
+            wait = due - clock()
+            if wait > spin:
+                wait_readable(rlist, (), (), wait - spin)
+            # one datagram per wake-up (select again costs less than a failing recv)
+            try:
+                data = recv(65536)
+            except (BlockingIOError, InterruptedError):
+                data = None
+            except OSError:  # ICMP port unreachable: the flight controller is down
+                data = None
+            if data is not None and on_datagram(data, clock()):
+                ready = True
+            now = clock()
+            if ready and now - last_event >= min_gap:
+                ready = False
+                last_event = now
+                sched.sync(now)
+                counters.steps_event += 1
+            elif now >= sched.next_deadline + grace:
+                sched.tick(now)
+                counters.steps_fallback += 1
+            else:
+                continue
+            step(now, now - last)
+            last = now
+
     def _control_step(self, now: float, dt: float) -> None:
         """400 Hz, on the real-time thread."""
         self.loop_stats.add(now)
@@ -381,18 +514,33 @@ class Companion:
             sup = self.supervisor.state
         if sup is not self._sup_state:
             self._sup_state = sup
-            if self._loop is not None:
-                self._loop.call_soon_threadsafe(self._on_supervisor_change, sup)
+            self._to_loop(self._on_supervisor_change, sup)
         st = self.state
-        if not self.controlling or ref is None or st is None or now - st.t_rx > 0.1:
+        if (
+            not self.controlling
+            or ref is None
+            or st is None
+            or now - st.t_rx > 0.1
+            or self._restart_pending
+        ):
             return
         tgt = self.force.step(st, ref.pos, ref.vel, ref.acc, ref.yaw)
         self._last_target = tgt
-        msg = self._mav.set_attitude_target_encode(
-            int(st.t_fc * 1000) & 0xFFFFFFFF, self.id, 1, TYPE_MASK_IGNORE_RATES,
-            tgt.q_ned, 0.0, 0.0, 0.0, tgt.thrust_norm,
-        )  # fmt: skip
-        self._send_mav(msg)
+        tb = (st.time_boot_ms if st.time_boot_ms >= 0 else int(st.t_fc * 1000)) & 0xFFFFFFFF
+        mav, sock = self._mav, self._sock
+        with self._lock:
+            data = pack_set_attitude_target(
+                mav, tb, self.id, 1, TYPE_MASK_IGNORE_RATES, tgt.q_ned, _ZERO3, tgt.thrust_norm
+            )
+            if data is None:  # signing: pymavlink frames it
+                data = mav.set_attitude_target_encode(
+                    tb, self.id, 1, TYPE_MASK_IGNORE_RATES, tgt.q_ned, 0.0, 0.0, 0.0,
+                    tgt.thrust_norm,
+                ).pack(mav)  # fmt: skip
+            mav.seq = (mav.seq + 1) % 256
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.send(data)
         self.counters.targets_sent += 1
         if st is not self._last_state_used:
             self._last_state_used = st
@@ -481,7 +629,6 @@ class Companion:
         )
         sock.connect((self.cfg.fc_host, self.cfg.fc_port))
         self._sock = sock
-        transport, _ = await loop.create_datagram_endpoint(lambda: _FcProtocol(self), sock=sock)
         self.bus = AsyncBus.open(self.cfg.bus)
         t, i = self.cfg.team, self.id
         self.bus.subscribe_callback(keys.setpoint_key(t, i), self._on_setpoint)
@@ -489,15 +636,9 @@ class Companion:
         self.bus.subscribe_callback(keys.command_key(t, i), self._on_command)
         self.event(c.EventCode.STARTED, f"companion {i} of team {t} started")
         rt_stop = threading.Event()
-        holder: dict[str, Any] = {}
-
-        def rt() -> None:
-            holder["sched"] = run_loop(
-                self.cfg.gains.force_rate_hz, self._control_step, rt_stop, spin=self.cfg.spin,
-                on_start=lambda s: setattr(self, "sched", s),
-            )  # fmt: skip
-
-        thread = threading.Thread(target=rt, name=f"force-loop-{i}", daemon=True)
+        thread = threading.Thread(
+            target=self._rt_run, args=(rt_stop,), name=f"force-loop-{i}", daemon=True
+        )
         thread.start()
         try:
             await self._periodic(stop)
@@ -506,6 +647,7 @@ class Companion:
             await asyncio.to_thread(thread.join, 2.0)
             self.event(c.EventCode.STOPPED, f"companion {i} stopped")
             await asyncio.sleep(0.05)
-            transport.close()
+            self._sock = None
+            sock.close()
             self.bus.close()
             self.bus = None

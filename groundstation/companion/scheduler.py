@@ -8,6 +8,9 @@ deadlines are skipped (counted) and the phase is kept, rather than firing a burs
 :class:`PeriodStats` keeps a window of measured periods for p99 |period − T| and the rate.
 :class:`Decimator` rate-limits a stream (pose forwarding <= 50 Hz) on the same principle.
 All take ``now`` from the caller; :func:`run_loop` is the thin real-time shell (thread + sleep).
+The companion's force loop is event-driven instead (steps when the flight controller's input
+arrives, :meth:`RateScheduler.sync`), with these deadlines as pacing and fallback
+(``groundstation.companion.process``).
 """
 
 from __future__ import annotations
@@ -39,6 +42,13 @@ class RateScheduler:
     def wait_time(self, now: float) -> float:
         """Seconds to sleep before the next tick (<= 0: due)."""
         return self.next_deadline - now
+
+    def sync(self, now: float) -> None:
+        """An event-driven tick ran at ``now`` (an input arrived): re-anchor the deadlines on it,
+        t_0 = now, so the next deadline is one period later. Fallback ticks (:meth:`tick`) keep
+        absolute deadlines from there."""
+        self.t0 = now
+        self.k = 0
 
     def tick(self, now: float) -> float:
         """Mark the tick due at :attr:`next_deadline` as run at ``now``; return its lateness (s)."""

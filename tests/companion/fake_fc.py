@@ -8,6 +8,7 @@ in for the payload. Streams LOCAL_POSITION_NED, ATTITUDE, HIGHRES_IMU at ``rate`
 
 from __future__ import annotations
 
+import select
 import socket
 import threading
 import time
@@ -45,7 +46,9 @@ class FakeFC:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(("127.0.0.1", self.port))
-        self.sock.settimeout(0.001)
+        self.sock.setblocking(False)
+        self.rx_time = 0.0
+        """monotonic time the datagram being handled was received (for latency measurements)."""
         self.mav = mavlink.MAVLink(None, self.sysid, 1)
         self.mav.robust_parsing = True
         self.t0 = time.monotonic()
@@ -80,13 +83,21 @@ class FakeFC:
         next_hb = 0.0
         last = time.monotonic()
         while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(4096)
+            # wait for a datagram or the next tick, whichever is first (streams on time)
+            wait = next_t - time.monotonic()
+            if wait > 0:
+                select.select([self.sock], [], [], min(wait, 0.05))
+            while True:
+                try:
+                    data, addr = self.sock.recvfrom(4096)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:  # ICMP from a peer that went away
+                    break
+                self.rx_time = time.monotonic()
                 self.peer = addr
                 for m in self.mav.parse_buffer(data) or []:
                     self._handle(m)
-            except TimeoutError:
-                pass
             now = time.monotonic()
             if now < next_t:
                 continue

@@ -81,3 +81,40 @@ def test_float_force_loop_matches_reference():
     fast.reset(st, thrust=9.0)
     ref.reset(st, thrust=9.0)
     assert np.allclose(fast.D_hat, ref.D_hat)
+
+
+def test_fast_mavlink_decode_and_encode_match_pymavlink():
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from groundstation.companion._mavfast import decode_hot, fields_of, pack_set_attitude_target
+
+    rng = np.random.default_rng(3)
+    fc = mavlink.MAVLink(None, 3, 1)
+    parser = mavlink.MAVLink(None, 3, 191)
+    for k in range(300):
+        v = [float(x) for x in rng.normal(size=6)]
+        if k % 3 == 0:
+            v[3:] = [0.0, 0.0, 0.0]  # MAVLink 2 trims trailing zeros: padded back
+        for msg in (
+            fc.local_position_ned_encode(k, *v),
+            fc.attitude_encode(k, *v),
+            fc.highres_imu_encode(k * 1000, *v, *v, 0.0, 0, 0),
+        ):
+            data = msg.pack(fc)
+            got = decode_hot(data)
+            ref = parser.parse_buffer(data)[0]
+            assert got is not None and got[0] == ref.get_type() and got[1] == 3
+            assert got[3] == fields_of(ref)
+            bad = bytearray(data)
+            bad[len(data) // 2] ^= 0x10
+            assert decode_hot(bytes(bad)) is None  # CRC refused: pymavlink decides
+            assert decode_hot(data + data) is None  # two frames: pymavlink
+    assert decode_hot(fc.heartbeat_encode(1, 2, 3, 4, 5).pack(fc)) is None
+    mav = mavlink.MAVLink(None, 7, 191)
+    for k in range(300):
+        mav.seq = k % 256
+        q = tuple(float(x) for x in rng.normal(size=4))
+        thrust = 0.0 if k % 5 == 0 else float(rng.uniform())
+        args = (k * 7, 7, 1, 0b111, q, (0.0, 0.0, 0.0), thrust)
+        ref = mav.set_attitude_target_encode(*args[:5], *args[5], args[6]).pack(mav)
+        assert pack_set_attitude_target(mav, *args) == ref
