@@ -70,6 +70,7 @@ async def _scenario() -> dict:
             hub.publish(k.setpoint_key("t", 2), blob)
         await asyncio.sleep(0.5)
         out["track"] = [t for t in tel[-20:]]
+        out["steps"] = (comp.counters.steps_event, comp.counters.steps_fallback)  # FC streaming
         out["filter"] = dict(comp.sp_filter.stats.dropped)
         out["restarts"] = comp.sp_filter.stats.restarts
         out["refused_older"] = comp.supervisor.refused_older
@@ -125,5 +126,10 @@ def test_companion_tracks_observes_fails_safe_and_reconnects():
         assert code in ev
     assert ev.count(c.EventCode.FC_LINK_UP) >= 2
     assert out["fc_got"]["SET_ATTITUDE_TARGET"] > 800
+    # event-driven: most steps run on a just-completed input, so the typical latency is well
+    # under one 2.5 ms period (loose bounds: shared test machines)
+    ev, fb = out["steps"]
+    assert ev > 4 * fb, out["steps"]
+    assert np.percentile(out["latency"], 50) < 1.5e-3
     print("latency p50/p99 ms", np.percentile(out["latency"], [50, 99]) * 1e3)
     print("loop p99 period error us", out["loop_p99_us"])

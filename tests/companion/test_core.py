@@ -128,3 +128,12 @@ def test_force_loop_hover_and_thrust_normalisation():
     assert tgt.thrust_norm == pytest.approx(0.8 * GRAVITY / 20.0)
     tgt = fl.step(st, [1.0, 0, 1.8], [0, 0, 0], [0, 0, 0], 0.0)
     assert tgt.euler[1] > 0.0  # +x (east) error pitches the thrust towards east
+
+
+def test_scheduler_sync_reanchors_on_event_ticks():
+    sch = RateScheduler(400.0, start=0.0)
+    sch.sync(0.0031)  # an input arrived: the next deadline is one period after it
+    assert sch.next_deadline == pytest.approx(0.0056)
+    sch.tick(0.0056 + 0.00125)  # fallback tick (grace 0.5 T): no overrun, absolute deadlines
+    sch.tick(0.0081 + 0.00125)
+    assert sch.next_deadline == pytest.approx(0.0031 + 3 * 0.0025) and sch.overruns == 0
