@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mission": ("mission", "mission-language utilities (schema for editors)"),
     "sitl": ("sitl", "run ArduPilot-style simulated vehicles over MAVLink, paced to the clock"),
     "companion": ("companion", "run one drone's companion-computer controller process"),
+    "fly": ("fly", "fly a mission through running companions (the flight harness as a command)"),
 }
 
 

@@ -167,6 +167,8 @@ class Record:
     )
     """drone → (sender stamp ns, D̂)"""
     poses: dict[int, int] = field(default_factory=lambda: defaultdict(int))
+    plan_t: list[float] = field(default_factory=list)
+    """mission time of each published setpoint"""
 
 
 class Station(FlightHarness):
@@ -199,6 +201,7 @@ class Station(FlightHarness):
     def publish_reference(self, ref, t: float) -> None:
         super().publish_reference(ref, t)
         self.rec.setpoints.append((time.time_ns(), np.array(ref.pos, dtype=float)))
+        self.rec.plan_t.append(t)
 
     def ready(self, drone: int) -> bool:
         tel = self.latest(drone)

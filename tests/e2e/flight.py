@@ -35,6 +35,9 @@ class FlightResult:
     cable_force: dict[int, float] = field(default_factory=dict)
     """drone → mean |D + m g e3| over the window (the non-gravity part), N"""
     landed_z: dict[int, float] = field(default_factory=dict)
+    obs_worst_t: dict[int, float] = field(default_factory=dict)
+    """drone → mission time of the largest observer error"""
+    track_worst_t: dict[int, float] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     events: dict[int, list[str]] = field(default_factory=dict)
     mass: float = 0.8
@@ -49,7 +52,9 @@ class FlightResult:
             lines.append(
                 f"drone {i}: tracking max {100 * e.max():.1f} cm, p99 "
                 f"{100 * np.percentile(e, 99):.1f} cm, rms {100 * np.sqrt(np.mean(e**2)):.1f} cm "
-                f"({e.size} samples); observer vs low-passed truth max {100 * o.max():.1f}% "
+                f"({e.size} samples, worst at t={self.track_worst_t.get(i, np.nan):.1f} s); "
+                f"observer vs low-passed truth max {100 * o.max():.1f}% "
+                f"(at t={self.obs_worst_t.get(i, np.nan):.1f} s) "
                 f"(p95 {100 * np.percentile(o, 95):.1f}%, max {a.max():.2f} N), vs raw truth "
                 f"1 s means max {100 * r.max():.1f}%; non-gravity part "
                 f"{self.cable_force.get(i, np.nan):.2f} N"
@@ -142,7 +147,13 @@ async def fly(
     finally:
         bus.close()
     res.events = {i: [f"{e.code.name}:{e.text}" for e in st.events[i]] for i in IDS}
-    _measure(res, st, w_ctrl + int(settle * 1e9), w_ctrl + int(converge * 1e9), w_land)
+    # "converged": the observer has had ``converge`` s since control start and the payload's
+    # lift-off (a step in the true disturbance as the cables go taut) is over: from the end of the
+    # plan's take-off phase
+    sp_w = np.array([w for w, _ in st.rec.setpoints], dtype=float)
+    w_hover = float(np.interp(plan.takeoff_end, st.rec.plan_t, sp_w))
+    w_conv = max(w_ctrl + int(converge * 1e9), int(w_hover))
+    _measure(res, st, w_ctrl + int(settle * 1e9), w_conv, w_land)
     return res, st
 
 
@@ -168,6 +179,12 @@ def _measure(res: FlightResult, st: Station, w_track: int, w_conv: int, w_end: i
         err = np.linalg.norm(ob[osel] - truth_at, axis=1)
         res.obs_abs_err[i] = err
         res.obs_rel_err[i] = err / np.linalg.norm(truth_at, axis=1)
+        if err.size:
+            w_max = ob_t[osel][int(np.argmax(err))]
+            res.obs_worst_t[i] = float(np.interp(w_max, sp_t, rec.plan_t))
+        if res.track_err[i].size:
+            w_max = tr_t[sel][int(np.argmax(res.track_err[i]))]
+            res.track_worst_t[i] = float(np.interp(w_max, sp_t, rec.plan_t))
         tsel = (tr_t >= w_conv) & (tr_t <= w_end)
         res.cable_force[i] = float(np.mean(np.linalg.norm(d_raw[tsel] + mg, axis=1)))
         blocks = []
