@@ -129,6 +129,13 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
             best = d
             k = m
     tk = bt[k]
+    # the slots at or after the measurement (the only ones corrected), found once
+    newer = np.empty(B, dtype=np.int64)
+    nm = 0
+    for m in range(B):
+        if bt[m] >= tk:
+            newer[nm] = m
+            nm += 1
     n = x.shape[0]
     Kv = np.empty(3)
     Pr = np.empty(3)
@@ -148,9 +155,8 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
             for j in range(3):
                 for c in range(3):
                     KHP[j, c] = Kv[j] * Pr[c]
-            for m in range(B):
-                if not bt[m] >= tk:
-                    continue
+            for mm in range(nm):
+                m = newer[mm]
                 tau = bt[m] - tk
                 # F δ with δ = K y
                 d0, d1, d2 = Kv[0] * y, Kv[1] * y, Kv[2] * y
@@ -173,13 +179,18 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
             e = yz[i] - byaw[k, i]
             e = math.pi - ((math.pi - e) % (2.0 * math.pi))
             dy = yaw_gain * e
-            for m in range(B):
-                if bt[m] >= tk:
-                    byaw[m, i] += dy
+            for mm in range(nm):
+                byaw[newer[mm], i] += dy
     x[:] = bx[head]
     P[:] = bP[head]
     for i in range(n):
-        P[i] = 0.5 * (P[i] + np.swapaxes(P[i], -1, -2))
+        # P ← ½ (P + Pᵀ) per axis, in place (the diagonal is unchanged: ½ (p + p) = p)
+        for a in range(3):
+            for j in range(3):
+                for c in range(j + 1, 3):
+                    s = 0.5 * (P[i, a, j, c] + P[i, a, c, j])
+                    P[i, a, j, c] = s
+                    P[i, a, c, j] = s
         yaw[i] = math.pi - ((math.pi - byaw[head, i]) % (2.0 * math.pi))
 
 

@@ -4,15 +4,45 @@
 the world and fuses them with :class:`groundstation.core.estimation.NavEstimator` into the
 :class:`NavState` the controllers consume. With ``perfect=True`` it hands over the world's truth
 (a diagnostic, to separate estimation error from control error).
+
+Speed (the fast-time evaluator calls ``update`` at 400 Hz): the IMU/AHRS read-out of
+:meth:`SensorSuite.poll` and :meth:`NavEstimator.predict` run as one compiled call
+(:func:`_imu_predict`, which calls the two modules' own kernels, so the maths is theirs), with
+the same random-number draws in the same order; the mocap path is the modules' own
+(``Mocap.update``, ``NavEstimator.update``). ``fused=False`` runs the modular reference path
+(``SensorSuite.poll`` → ``predict`` → ``update``); tests/evaluate/test_estimator_fast.py checks
+both give the same NavState to rounding.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import numpy as np
+from numba import njit
+
 from groundstation.core.control.types import NavState
-from groundstation.core.physics.sensors import MocapConfig, SensorConfig, SensorSuite
+from groundstation.core.estimation import _predict_kernel
+from groundstation.core.physics.sensors import (
+    MocapConfig,
+    SensorConfig,
+    SensorSuite,
+    _imu_ahrs_kernel,
+)
 from groundstation.core.physics.world import World
+
+
+@njit(cache=True)
+def _imu_predict(
+    X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, eta,
+    x, P, yaw, dt, qa, qb, acc, euler, omega, bt, bx, bP, byaw, head, t_new,
+):  # fmt: skip
+    """SensorSuite.poll's IMU/AHRS kernel, then NavEstimator.predict's kernel, in one call."""
+    _imu_ahrs_kernel(X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, eta)
+    _predict_kernel(x, P, yaw, eta, gyro, accel, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head,
+                    t_new)  # fmt: skip
+    omega[:] = gyro
 
 
 def mocap_config(mission: Any) -> MocapConfig:
@@ -30,9 +60,17 @@ def mocap_config(mission: Any) -> MocapConfig:
 class TeamNavigation:
     """Sensors + estimator for every drone of a world; ``update(t)`` → NavState."""
 
-    def __init__(self, world: World, mission: Any, seed: int = 0, perfect: bool = False) -> None:
+    def __init__(
+        self,
+        world: World,
+        mission: Any,
+        seed: int = 0,
+        perfect: bool = False,
+        fused: bool = True,
+    ) -> None:
         self.world = world
         self.perfect = perfect
+        self.fused = fused
         n = world.n
         base = int(mission.sensors.seed) * 1000 + int(seed) * 7919
         mocap = mocap_config(mission)
@@ -44,6 +82,10 @@ class TeamNavigation:
 
             self._estimator = NavEstimator(n)
             self._estimator.reset(world.drone_pos, yaw=world.drone_euler[:, 2])
+        self._gyro = np.empty((n, 3))
+        self._accel = np.empty((n, 3))
+        self._eta = np.empty((n, 3))
+        self._consts: tuple | None = None
 
     def next_step(self, k: int) -> int:
         """The next physics step at which a sensor must be sampled (after step k)."""
@@ -64,10 +106,51 @@ class TeamNavigation:
             )
         est = self._estimator
         dt = t - est.t
+        if self.fused:
+            return self._update_fused(t, max(dt, 0.0))
         r = self.sensors.poll()
         est.predict(max(dt, 0.0), r.imu.accel, r.imu.gyro, r.ahrs_euler)
         if r.mocap is not None:
             est.update(r.mocap)
+        return est.nav()
+
+    def _update_fused(self, t: float, dt: float) -> NavState:
+        """``update`` with the IMU/AHRS poll and the prediction in one kernel call (same draws,
+        same arithmetic as the modular path; see the module docstring)."""
+        su, est, w = self.sensors, self._estimator, self.world
+        if self._consts is None:
+            ic, ac, c = su.imu.config, su.ahrs.config, est.config
+            self._consts = (
+                ic.gyro_noise, ic.accel_noise, ic.gyro_bias_walk, ic.accel_bias_walk, ac.noise,
+                c.accel_noise**2, c.bias_walk**2, c.buffer,
+            )  # fmt: skip
+        gn, an, gw, aw, ahn, qa, qb, nbuf = self._consts
+        # --- SensorSuite.poll, IMU/AHRS part (same bookkeeping) ---
+        ts = w.t
+        last = su._last_t
+        dts = w.dt if last is None else ts - last
+        su._last_t = ts
+        if su._row >= su._block.shape[0]:
+            su._block = su.imu.rng.standard_normal((64, 15 * w.n))
+            su._row = 0
+        r = su._block[su._row]
+        su._row += 1
+        # --- NavEstimator.predict (same bookkeeping) ---
+        head = est._head = (est._head + 1) % nbuf
+        t_new = est.t = est.t + dt
+        X = w._X
+        _imu_predict(
+            X, r, math.sqrt(max(dts, 0.0)), gn, an, gw, aw, ahn, su.imu.gyro_bias,
+            su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,
+            est.x, est.P, est.yaw, dt, qa, qb, est.acc, est.euler, est.omega,
+            est._bt, est._bx, est._bP, est._byaw, head, t_new,
+        )  # fmt: skip
+        # --- mocap: the modules' own path ---
+        mo = su.mocap
+        if ts + 1e-9 >= mo._next or mo._queue:
+            mc = mo.update(ts, X[:, 0:3], X[:, 6:10], w._Y[:, 0:3])
+            if mc is not None:
+                est.update(mc)
         return est.nav()
 
 

@@ -60,6 +60,18 @@ class LogRecorder:
         }
         self._data = {k: np.zeros(s) for k, s in shapes.items()}
 
+    @property
+    def data(self) -> dict[str, np.ndarray]:
+        """The preallocated arrays by field name (for writers that fill rows in place)."""
+        return self._data
+
+    def next_row(self) -> int:
+        """Claim the next row for in-place writes into :attr:`data`; −1 when full."""
+        if self._k >= self._rows:
+            return -1
+        self._k += 1
+        return self._k - 1
+
     def record(self, **values: object) -> None:
         if self._k >= self._rows:
             return

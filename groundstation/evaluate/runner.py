@@ -6,6 +6,18 @@ Python runs per loop tick and the compiled kernel runs the physics steps in betw
 controller's own (``force_rate_hz``, ``attitude_rate_hz``); each loop is given the time since it
 last ran as its ``dt``. Nothing here reads a clock except the injected ``clock``, used only to
 report ``wall_seconds`` of the simulation loop.
+
+Speed (issue 2's benchmark: experiment 1 at >= 50x real time on one core) comes from keeping the
+Python work per tick small, without changing what is simulated:
+
+- references: the force ticks fall on a known grid, so their references are sampled
+  ``_RefTicks.CHUNK`` ticks at a time with one vectorised :meth:`CompiledPlan.sample_many` call
+  (the same polynomials as ``sample``, evaluated by Horner's rule: equal to rounding); for batched
+  worlds they are broadcast into preallocated (B n, 3) buffers instead of ``np.tile`` per tick;
+- navigation: :class:`TeamNavigation` runs the IMU/AHRS read-out and the estimator prediction as
+  one compiled call (same draws, same arithmetic);
+- logging (team 0, 200 Hz) writes the recorder's rows in place, the world's part through one
+  compiled call (:func:`_log_world`) on the world's live views.
 """
 
 from __future__ import annotations
@@ -17,10 +29,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from groundstation.core.control import make_controller
 from groundstation.core.control.types import AttitudeCommand, NavState, Reference
-from groundstation.core.frames import quat_to_euler_fast
 from groundstation.core.geometry import point_box_distance
 from groundstation.core.physics.world import World
 from groundstation.core.planning.reference import CompiledPlan, compile_plan
@@ -100,6 +112,8 @@ def run_mission(
 
     n = team.n
     rec = LogRecorder(total_steps // per_log + 2, n1, 1, list(plan.ids))
+    logw = _LogWriter(rec, world, controller, n1)
+    refs = _RefTicks(plan, B, per_force, dt)
     nav = nav_src.update(0.0)
     ref = ref0
     controller.reset(nav)
@@ -121,7 +135,7 @@ def run_mission(
             if armed and t >= plan.duration:
                 armed = False  # the plan is over: motors off on the floor
             if armed:
-                ref = _tile(plan.sample(t), B)
+                ref = refs.at(j_force)
                 cmd = controller.force_step(t - last_force_t if j_force else 0.0, nav, ref)
             else:
                 cmd = AttitudeCommand(thrust=np.zeros(n), euler=nav.euler.copy())
@@ -137,15 +151,16 @@ def run_mission(
             j_att += 1
             next_att = math.ceil(j_att * per_att - 1e-9)
         if k % per_log == 0:
-            _record(rec, t, ref, world, nav, cmd, controller, n1)
+            logw.record(t, ref, nav, cmd)
         if k % per_clr == 0 and window[0] <= t <= window[1]:
             min_payload_clr = min(min_payload_clr, _payload_clearance(world, box_lo, box_hi))
         if progress is not None and t >= next_progress:
             progress(t, total_s)
             next_progress += 1.0
-        # advance to the next event on the step grid
-        nxt = min(next_force, next_att, nav_src.next_step(k), total_steps)
-        nxt = min(nxt, (k // per_log + 1) * per_log)
+        # Advance to the next loop tick or log row on the step grid. (The sensors are read only
+        # when the loops poll them, at their ticks, so a mocap sampling instant in between is no
+        # event: splitting world.step there would change nothing but cost a call.)
+        nxt = min(next_force, next_att, total_steps, (k // per_log + 1) * per_log)
         steps = max(1, nxt - k)
         world.step(cmd.thrust, tau, steps)
         k += steps
@@ -186,33 +201,94 @@ def _tile(ref: Reference, teams: int) -> Reference:
     )
 
 
-def _record(
-    rec: LogRecorder,
-    t: float,
-    ref: Reference,
-    world: World,
-    nav: NavState,
-    cmd: AttitudeCommand,
-    controller: Any,
-    n1: int,
-) -> None:
-    """Record team 0 (the first n1 drones and payload 0)."""
-    rec.record(
-        t=t,
-        ref_pos=ref.pos[:n1],
-        ref_vel=ref.vel[:n1],
-        pos=world.drone_pos[:n1],
-        est_pos=nav.pos[:n1],
-        euler=quat_to_euler_fast(world.drone_quat[:n1]),
-        euler_cmd=cmd.euler[:n1],
-        thrust_cmd=cmd.thrust[:n1],
-        payload_pos=world.payload_pos[:1],
-        tension=world.tension[:n1],
-        force_dist_est=controller.force_disturbance()[:n1],
-        force_dist_true=world.true_force_disturbance()[:n1],
-        torque_dist_est=controller.torque_disturbance()[:n1],
-        wind_speed=np.linalg.norm(world.wind_drones[:n1], axis=-1),
-    )
+class _RefTicks:
+    """The team's references at the force ticks j = 0, 1, ... (t_j = ceil(j per_force) dt, the
+    runner's grid), sampled ``CHUNK`` ticks at a time with :meth:`CompiledPlan.sample_many`.
+
+    One team: each tick's Reference holds views into the chunk (fresh per chunk, never written).
+    B teams: one set of (B n, 3) buffers, overwritten in place each tick (a Reference is only read
+    within its tick: by the controller and the log).
+    """
+
+    CHUNK = 2048
+
+    def __init__(self, plan: CompiledPlan, teams: int, per_force: float, dt: float) -> None:
+        self.plan, self.B, self.per_force, self.dt = plan, teams, per_force, dt
+        self.base = 0
+        self.size = 0
+        self.yaw = np.tile(plan.yaw, teams)
+        n = plan.n * teams
+        self._buf = [np.zeros((n, 3)) for _ in range(3)] if teams > 1 else []
+        self._P = self._V = self._A = np.zeros((0, plan.n, 3))
+
+    def _fill(self, j: int) -> None:
+        js = np.arange(j, j + self.CHUNK, dtype=float)
+        ks = np.ceil(js * self.per_force - 1e-9)
+        self._P, self._V, self._A = self.plan.sample_many(ks * self.dt)
+        self.base, self.size = j, self.CHUNK
+
+    def at(self, j: int) -> Reference:
+        i = j - self.base
+        if not 0 <= i < self.size:
+            self._fill(j)
+            i = 0
+        if self.B == 1:
+            return Reference(pos=self._P[i], vel=self._V[i], acc=self._A[i], yaw=self.yaw)
+        n1 = self.plan.n
+        for buf, src in zip(self._buf, (self._P, self._V, self._A), strict=True):
+            buf.reshape(self.B, n1, 3)[:] = src[i]
+        return Reference(pos=self._buf[0], vel=self._buf[1], acc=self._buf[2], yaw=self.yaw)
+
+
+@njit(cache=True)
+def _log_world(X, Y, tension, dforce, wind, n1, pos, euler, pay, ten, dtrue, wspeed):
+    """Team 0's world part of a log row: positions, Euler angles (as quat_to_euler), payload 0,
+    tensions, true disturbance, wind speed (as np.linalg.norm)."""
+    for i in range(n1):
+        w, x, y, z = X[i, 6], X[i, 7], X[i, 8], X[i, 9]
+        r00 = 1 - 2 * (y * y + z * z)
+        r10 = 2 * (x * y + w * z)
+        r20 = 2 * (x * z - w * y)
+        r21 = 2 * (y * z + w * x)
+        r22 = 1 - 2 * (x * x + y * y)
+        euler[i, 0] = np.arctan2(r21, r22)
+        euler[i, 1] = -np.arcsin(min(max(r20, -1.0), 1.0))
+        euler[i, 2] = np.arctan2(r10, r00)
+        for k in range(3):
+            pos[i, k] = X[i, k]
+            dtrue[i, k] = dforce[i, k]
+        ten[i] = tension[i]
+        wspeed[i] = math.sqrt(wind[i, 0] * wind[i, 0] + wind[i, 1] * wind[i, 1] + wind[i, 2] ** 2)
+    for k in range(3):
+        pay[0, k] = Y[0, k]
+
+
+class _LogWriter:
+    """Record team 0 (the first n1 drones and payload 0) into a LogRecorder's rows in place."""
+
+    def __init__(self, rec: LogRecorder, world: World, controller: Any, n1: int) -> None:
+        self.rec, self.controller, self.n1 = rec, controller, n1
+        self.d = rec.data
+        self.views = world.live_views()
+
+    def record(self, t: float, ref: Reference, nav: NavState, cmd: AttitudeCommand) -> None:
+        k = self.rec.next_row()
+        if k < 0:
+            return
+        d, n1, c, v = self.d, self.n1, self.controller, self.views
+        d["t"][k] = t
+        d["ref_pos"][k] = ref.pos[:n1]
+        d["ref_vel"][k] = ref.vel[:n1]
+        d["est_pos"][k] = nav.pos[:n1]
+        d["euler_cmd"][k] = cmd.euler[:n1]
+        d["thrust_cmd"][k] = cmd.thrust[:n1]
+        d["force_dist_est"][k] = c.force_disturbance()[:n1]
+        d["torque_dist_est"][k] = c.torque_disturbance()[:n1]
+        _log_world(
+            v["X"], v["Y"], v["tension"], v["dforce"], v["wind"], n1, d["pos"][k],
+            d["euler"][k], d["payload_pos"][k], d["tension"][k], d["force_dist_true"][k],
+            d["wind_speed"][k],
+        )  # fmt: skip
 
 
 def _payload_clearance(world: World, box_lo: np.ndarray, box_hi: np.ndarray) -> float:

@@ -30,8 +30,11 @@ Array = NDArray[np.float64]
 
 
 @njit(cache=True)
-def _mocap_kernel(pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok):
-    """One mocap frame: Gilbert dropouts, position noise, small-rotation attitude noise."""
+def _mocap_kernel(
+    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m
+):
+    """One mocap frame: Gilbert dropouts, position noise, small-rotation attitude noise; yaw_m
+    the measured quaternion's yaw (as :attr:`MocapSample.drone_yaw`)."""
     n = pos.shape[0]
     p = pay.shape[0]
     if p_enter > 0.0:
@@ -42,6 +45,7 @@ def _mocap_kernel(pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, qu
         if not ok[i]:
             pos_m[i, :] = np.nan
             quat_m[i, :] = np.nan
+            yaw_m[i] = np.nan
             continue
         for k in range(3):
             pos_m[i, k] = pos[i, k] + r[6 * i + k] * sp
@@ -55,6 +59,8 @@ def _mocap_kernel(pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, qu
         quat_m[i, 1] = qw * dx + qx * dw + qy * dz - qz * dy
         quat_m[i, 2] = qw * dy - qx * dz + qy * dw + qz * dx
         quat_m[i, 3] = qw * dz + qx * dy - qy * dx + qz * dw
+        mw, mx, my, mz = quat_m[i, 0], quat_m[i, 1], quat_m[i, 2], quat_m[i, 3]
+        yaw_m[i] = math.atan2(2.0 * (mw * mz + mx * my), 1.0 - 2.0 * (my * my + mz * mz))
     for j in range(p):
         ok[n + j] = not lost[n + j]
         for k in range(3):
@@ -86,9 +92,13 @@ class MocapSample:
     drone_valid: NDArray[np.bool_]  # (n,)
     payload_pos: Array  # (p, 3)
     payload_valid: NDArray[np.bool_]  # (p,)
+    yaw: Array | None = None
+    """(n,) yaw of ``drone_quat`` if computed with the sample (the kernel does); else None."""
 
     @property
     def drone_yaw(self) -> Array:
+        if self.yaw is not None:
+            return self.yaw
         q = self.drone_quat
         return np.arctan2(
             2.0 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1.0 - 2.0 * (q[:, 2] ** 2 + q[:, 3] ** 2)
@@ -140,13 +150,14 @@ class Mocap:
         quat_m = np.empty((n, 4))
         pay_m = np.empty((p, 3))
         valid = np.empty(n + p, dtype=np.bool_)
+        yaw_m = np.empty(n)
         pay = np.zeros((p, 3)) if payload_pos is None else np.asarray(payload_pos, float)
         _mocap_kernel(
             np.asarray(pos, float), np.asarray(quat, float), pay.reshape(p, 3), self._lost,
             self._u[k], self._r[k], c.pos_noise, c.att_noise, self._p_enter, self._p_exit,
-            pos_m, quat_m, pay_m, valid,
+            pos_m, quat_m, pay_m, valid, yaw_m,
         )  # fmt: skip
-        return MocapSample(t, t + c.latency, pos_m, quat_m, valid[:n], pay_m, valid[n:])
+        return MocapSample(t, t + c.latency, pos_m, quat_m, valid[:n], pay_m, valid[n:], yaw_m)
 
     def update(
         self,

@@ -334,6 +334,26 @@ class World:
         self.collisions, self.slack_events = [], []
         return c, s
 
+    def live_views(self) -> dict[str, Array]:
+        """Read-only *views* (not copies) of the state, updated in place by every ``step``:
+        ``X`` (n, NX) and ``Y`` (p, NY) packed drone and payload states (columns as in
+        :mod:`._kernel`), ``tension`` (n,), ``dforce`` (n, 3) (the true disturbance of
+        :meth:`true_force_disturbance`), ``wind`` (n + p, 3). Valid until the next ``reset``. For
+        hot loops (the fast-time evaluator's logging) that cannot afford the copies below."""
+        out = {
+            "X": self._X,
+            "Y": self._Y,
+            "tension": self._tension,
+            "dforce": self._dforce,
+            "wind": self._wind_out,
+        }
+        views = {}
+        for k, a in out.items():
+            v = a.view()
+            v.flags.writeable = False
+            views[k] = v
+        return views
+
     # --- read-outs (copies) -----------------------------------------------------------------
 
     @property
