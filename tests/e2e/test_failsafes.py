@@ -306,7 +306,9 @@ def test_companion_killed_guided_timeout_holds_then_gcs_failsafe_lands(
     t_land = next((t - w0 for t, m, _ in log if m == LAND), None)
     print(f"companion killed: guided hold after {t_hold} s, LAND after {t_land} s")
     assert t_hold is not None and 0.8 < t_hold < 1.6
-    assert t_land is not None and 4.5 < t_land < 7.0
+    # FS_GCS_TIMEOUT is 5 s after the *last* heartbeat, which the 1 Hz ground-control program
+    # may have sent up to a second before the kill.
+    assert t_land is not None and 3.9 < t_land < 7.0
     held = traj[traj[:, 0] < w0 + t_land]
     assert np.linalg.norm(held[:, 1:] - p0, axis=1).max() < 0.10
     assert not fc.armed and traj[-1, 3] < 0.1
