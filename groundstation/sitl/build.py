@@ -63,7 +63,10 @@ def build_sim(
         vm = RigidQuads(team, np.c_[pos, np.zeros(len(pos))], seed=seed)
     else:
         raise ValueError(f"model must be 'core' or 'rigid', got {model!r}")
-    # compile the physics kernel now rather than in the first real-time period
+    # compile (or load from cache) every core kernel now, not in the first real-time periods
+    from groundstation.core.warmup import warm_up
+
+    warm_up()
     vm.step(np.zeros(team.n), np.zeros((team.n, 3)), 1)
     params = [load_vehicle_params(i + 1, param_dir) for i in range(team.n)]
     return SitlSim(vm, params, mocap_direct=mocap_direct, fc_divider=fc_divider)
