@@ -4,6 +4,10 @@
   estimator), whole mission, wall time of the simulation loop alone;
 - batched: B copies of the team in one vectorised world, drone-seconds simulated per wall second.
 
+On a shared machine the wall time depends on the other processes' load; the process CPU time
+(of the whole run_mission call, set-up included) is printed next to it as the load-independent
+figure.
+
 Usage: python bench/bench_evaluate.py [--teams 100] [--batched-seconds 20] [--controller paper]
 """
 
@@ -12,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import time
 from pathlib import Path
 
 from groundstation.evaluate.runner import RunConfig, run_mission
@@ -35,24 +40,31 @@ def main() -> None:
     # warm-up: numba kernels compile (or load from cache) outside the timed loop
     run_mission(mission, RunConfig(controller=args.controller, stop_after_s=12.0))
     if not args.skip_single:
+        c0 = time.process_time()
         r = run_mission(mission, RunConfig(controller=args.controller))
+        cpu = time.process_time() - c0
         m = r.metrics
         print(
             f"one team ({args.controller}, 3 drones): {m.sim_seconds:.1f} s simulated in "
             f"{m.wall_seconds:.2f} s -> {m.sim_seconds / m.wall_seconds:.1f}x real time, "
-            f"{3 * m.sim_seconds / m.wall_seconds:.0f} drone-s/s"
+            f"{3 * m.sim_seconds / m.wall_seconds:.0f} drone-s/s; "
+            f"CPU {cpu:.2f} s -> {m.sim_seconds / cpu:.1f}x"
         )
+    c0 = time.process_time()
     r = run_mission(
         mission,
         RunConfig(controller=args.controller, teams=args.teams, stop_after_s=args.batched_seconds),
     )
+    cpu = time.process_time() - c0
     m = r.metrics
     drones = r.extra["drones"]
     print(
         f"batched ({args.teams} teams, {drones} drones): {m.sim_seconds:.1f} s simulated in "
         f"{m.wall_seconds:.2f} s -> {drones * m.sim_seconds / m.wall_seconds:.0f} drone-s/s "
-        f"({m.sim_seconds / m.wall_seconds:.2f}x real time)"
+        f"({m.sim_seconds / m.wall_seconds:.2f}x real time); "
+        f"CPU {cpu:.2f} s -> {drones * m.sim_seconds / cpu:.0f} drone-s/s"
     )
+    print(f"load after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -147,7 +147,9 @@ class TeamNavigation:
         )  # fmt: skip
         # --- mocap: the modules' own path ---
         mo = su.mocap
-        if ts + 1e-9 >= mo._next or mo._queue:
+        q = mo._queue
+        # Mocap.update changes nothing unless a sample is due or the oldest queued one arrives
+        if ts + 1e-9 >= mo._next or (q and q[0].t_delivered <= ts + 1e-9):
             mc = mo.update(ts, X[:, 0:3], X[:, 6:10], w._Y[:, 0:3])
             if mc is not None:
                 est.update(mc)
