@@ -11,11 +11,13 @@ if TYPE_CHECKING:
 
 
 def environment_from_spec(spec: EnvironmentSpec) -> Environment:
-    """``EnvironmentSpec`` → :class:`groundstation.core.geometry.Environment` (unnamed boxes
-    are called ``box<k>``)."""
+    """``EnvironmentSpec`` → :class:`groundstation.core.geometry.Environment` (an unnamed box
+    is called by its field path, ``environment.boxes[k]``, so messages point into the file)."""
     from groundstation.core.geometry import Box, Environment
 
-    boxes = tuple(Box(b.name or f"box{k}", b.lo, b.hi) for k, b in enumerate(spec.boxes))
+    boxes = tuple(
+        Box(b.name or f"environment.boxes[{k}]", b.lo, b.hi) for k, b in enumerate(spec.boxes)
+    )
     return Environment(floor_z=spec.floor_z, ceiling_z=spec.ceiling_z, boxes=boxes)
 
 

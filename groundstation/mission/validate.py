@@ -183,12 +183,8 @@ def safety_limits(mission: Any) -> SafetyLimits:
 
 
 def environment(mission: Any) -> Environment:
-    """The mission's environment (unnamed boxes are called ``environment.boxes[k]``)."""
-    spec = mission.environment_spec
-    boxes = tuple(
-        Box(b.name or f"environment.boxes[{k}]", b.lo, b.hi) for k, b in enumerate(spec.boxes)
-    )
-    return Environment(spec.floor_z, spec.ceiling_z, boxes)
+    """The mission's environment (the same conversion the simulator uses)."""
+    return mission.environment()
 
 
 def _phase_label(ph: Any) -> str:

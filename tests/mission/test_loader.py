@@ -151,7 +151,7 @@ def test_environment_conversion(doc):
         ],
     }
     env = Mission.model_validate(doc).environment()
-    assert env.ceiling_z == 2.0 and [b.name for b in env.boxes] == ["wall", "box1"]
+    assert env.ceiling_z == 2.0 and [b.name for b in env.boxes] == ["wall", "environment.boxes[1]"]
     assert env.boxes[0].hi == (0.3, 1.0, 0.8)
 
 
