@@ -30,6 +30,18 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print metrics as JSON instead of a table")
 
 
+def _warm_up(mission: object, cfg: object) -> None:
+    """Compile (or load from cache) every numba kernel the run uses before the timed loop, so
+    ``wall_seconds`` measures simulation, not compilation (10–30 s on a fresh install)."""
+    from dataclasses import replace
+
+    from groundstation.core.planning.reference import compile_plan
+    from groundstation.evaluate.runner import run_mission
+
+    short = compile_plan(mission).takeoff_end + 0.5
+    run_mission(mission, replace(cfg, stop_after_s=short))
+
+
 def run(args: argparse.Namespace) -> int:
     from groundstation.evaluate.metrics import format_table
     from groundstation.evaluate.runner import RunConfig, run_mission
@@ -50,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller, seed=args.seed, perfect_navigation=args.perfect_navigation
     )
     show = not args.no_progress and sys.stderr.isatty()
+    if show:
+        print("preparing kernels (compiled once, then cached)...", file=sys.stderr, flush=True)
+    _warm_up(mission, cfg)
     if show:
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
