@@ -8,7 +8,12 @@ On a shared machine the wall time depends on the other processes' load; the proc
 (of the whole run_mission call, set-up included) is printed next to it as the load-independent
 figure.
 
+``--reference`` times the modular reference loop (``RunConfig(fast=False)``) instead of the
+fast loop (one compiled flight-computer call per tick), for before/after comparisons at the same
+load.
+
 Usage: python bench/bench_evaluate.py [--teams 100] [--batched-seconds 20] [--controller paper]
+       [--reference]
 """
 
 from __future__ import annotations
@@ -31,17 +36,20 @@ def main() -> None:
     ap.add_argument("--batched-seconds", type=float, default=20.0)
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--skip-single", action="store_true")
+    ap.add_argument("--reference", action="store_true", help="time the modular reference loop")
     args = ap.parse_args()
+    fast = not args.reference
     mission = load_mission(EXP1)
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f}"
+        f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f}, "
+        f"{'reference' if args.reference else 'fast'} loop"
     )
     # warm-up: numba kernels compile (or load from cache) outside the timed loop
-    run_mission(mission, RunConfig(controller=args.controller, stop_after_s=12.0))
+    run_mission(mission, RunConfig(controller=args.controller, stop_after_s=12.0, fast=fast))
     if not args.skip_single:
         c0 = time.process_time()
-        r = run_mission(mission, RunConfig(controller=args.controller))
+        r = run_mission(mission, RunConfig(controller=args.controller, fast=fast))
         cpu = time.process_time() - c0
         m = r.metrics
         print(
@@ -53,7 +61,12 @@ def main() -> None:
     c0 = time.process_time()
     r = run_mission(
         mission,
-        RunConfig(controller=args.controller, teams=args.teams, stop_after_s=args.batched_seconds),
+        RunConfig(
+            controller=args.controller,
+            teams=args.teams,
+            stop_after_s=args.batched_seconds,
+            fast=fast,
+        ),
     )
     cpu = time.process_time() - c0
     m = r.metrics

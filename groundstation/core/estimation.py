@@ -194,6 +194,26 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
         yaw[i] = math.pi - ((math.pi - byaw[head, i]) % (2.0 * math.pi))
 
 
+@njit(cache=True)
+def _update_mocap_kernel(
+    pos, yz, valid, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw, euler
+):  # fmt: skip
+    """NavEstimator.update_mocap of a complete sample in one call: ok = finite position and
+    ``valid``; :func:`_update_kernel`; euler[:, 2] = yaw."""
+    n = x.shape[0]
+    ok = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        ok[i] = (
+            valid[i]
+            and math.isfinite(pos[i, 0])
+            and math.isfinite(pos[i, 1])
+            and math.isfinite(pos[i, 2])
+        )
+    _update_kernel(pos, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw)
+    for i in range(n):
+        euler[i, 2] = yaw[i]
+
+
 class NavEstimator:
     """Vectorised over n drones; see the module docstring. dt is passed in; no clock."""
 
@@ -284,6 +304,29 @@ class NavEstimator:
     def update(self, sample) -> NDArray[np.bool_]:
         """Fuse a :class:`~groundstation.core.physics.sensors.MocapSample`."""
         return self.update_mocap(sample.t, sample.drone_pos, sample.drone_yaw, sample.drone_valid)
+
+    def update_sample_fast(self, sample) -> None:
+        """:meth:`update` in one compiled call (same arithmetic) for a sample with (n, 3) float
+        positions, (n,) bool validity and a computed yaw; anything else takes :meth:`update`."""
+        z, valid, yz = sample.drone_pos, sample.drone_valid, sample.yaw
+        n = self.n
+        if not (
+            type(z) is np.ndarray
+            and z.shape == (n, 3)
+            and z.dtype == np.float64
+            and type(yz) is np.ndarray
+            and yz.shape == (n,)
+            and type(valid) is np.ndarray
+            and valid.shape == (n,)
+            and valid.dtype == np.bool_
+        ):
+            self.update(sample)
+            return
+        c = self.config
+        _update_mocap_kernel(
+            z, yz, valid, float(sample.t), c.pos_noise**2, c.gate_sigma, c.yaw_gain, self._bt,
+            self._bx, self._bP, self._byaw, self._head, self.x, self.P, self.yaw, self.euler,
+        )  # fmt: skip
 
     @property
     def accel_bias(self) -> Array:

@@ -17,7 +17,14 @@ Python work per tick small, without changing what is simulated:
 - navigation: :class:`TeamNavigation` runs the IMU/AHRS read-out and the estimator prediction as
   one compiled call (same draws, same arithmetic);
 - logging (team 0, 200 Hz) writes the recorder's rows in place, the world's part through one
-  compiled call (:func:`_log_world`) on the world's live views.
+  compiled call (:func:`_log_world`) on the world's live views;
+- the flight software (``RunConfig.fast``, the default): each loop tick's sensors, estimator
+  prediction, force and attitude loops and the physics steps up to the next event run as one
+  compiled call of :class:`groundstation.evaluate.fastloop.FlightComputer`, on the modules' own
+  state arrays and kernels (the mocap correction stays the modules' Python path). ``fast=False``
+  runs the modular reference loop (``TeamNavigation.update``, ``controller.force_step``,
+  ``controller.attitude_step``, ``World.step``); tests/evaluate/test_fastloop.py checks both give
+  the same log and metrics.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from groundstation.core.geometry import point_box_distance
 from groundstation.core.physics.world import World
 from groundstation.core.planning.reference import CompiledPlan, compile_plan
 from groundstation.evaluate.estimator import TeamNavigation
+from groundstation.evaluate.fastloop import FlightComputer, step_world, supports
 from groundstation.evaluate.log import FlightLog, LogRecorder
 from groundstation.evaluate.metrics import FlightMetrics, compute_metrics
 
@@ -60,6 +68,10 @@ class RunConfig:
     teams: int = 1
     """Fly this many copies of the team in one vectorised world (batched evaluation). Teams never
     interact; each has its own wind gusts and sensor noise. Metrics and the log are team 0's."""
+    fast: bool = True
+    """Run each loop tick's flight software as one compiled call
+    (:class:`groundstation.evaluate.fastloop.FlightComputer`); False runs the modular reference
+    path (``TeamNavigation.update``, ``controller.force_step`` ...). Same results to rounding."""
 
 
 @dataclass
@@ -126,8 +138,49 @@ def run_mission(
     min_payload_clr = math.inf
     next_progress = 0.0
     k = 0
+    fc = FlightComputer(controller, nav_src) if cfg.fast and supports(controller, nav_src) else None
     t0_wall = clock()
-    while k < total_steps:
+    if fc is not None:
+        # The same event loop as below, the flight software of a tick in one compiled call with
+        # the physics steps up to the next event (see fastloop). Log rows are written in two
+        # parts: the world's before the tick's physics, the flight software's after it.
+        flog = _FastLogWriter(logw, fc)
+        ref_now: Reference = ref
+        while k < total_steps:
+            t = k * dt
+            do_force = k >= next_force
+            do_att = k >= next_att
+            row = flog.record_world() if k % per_log == 0 else -1
+            if k % per_clr == 0 and window[0] <= t <= window[1]:
+                min_payload_clr = min(min_payload_clr, _payload_clearance(world, box_lo, box_hi))
+            if progress is not None and t >= next_progress:
+                progress(t, total_s)
+                next_progress += 1.0
+            fdt = adt = 0.0
+            if do_force:
+                if armed and t >= plan.duration:
+                    armed = False  # the plan is over: motors off on the floor
+                if armed:
+                    ref_now = refs.at(j_force)
+                fdt = t - last_force_t if j_force else 0.0
+                last_force_t = t
+                j_force += 1
+                next_force = math.ceil(j_force * per_force - 1e-9)
+            if do_att:
+                adt = t - last_att_t if j_att else 0.0
+                last_att_t = t
+                j_att += 1
+                next_att = math.ceil(j_att * per_att - 1e-9)
+            nxt = min(next_force, next_att, total_steps, (k // per_log + 1) * per_log)
+            steps = max(1, nxt - k)
+            if do_force or do_att:
+                fc.tick(t, do_force, fdt, do_att, adt, armed, ref_now, steps)
+            if row >= 0:
+                flog.record_fc(row, t, ref_now)
+            if not (do_force or do_att):
+                step_world(world, fc.thrust, fc.torque, steps)
+            k += steps
+    while fc is None and k < total_steps:
         t = k * dt
         if k >= next_force or k >= next_att:
             nav = nav_src.update(t)
@@ -289,6 +342,66 @@ class _LogWriter:
             d["euler"][k], d["payload_pos"][k], d["tension"][k], d["force_dist_true"][k],
             d["wind_speed"][k],
         )  # fmt: skip
+
+
+@njit(cache=True)
+def _log_fc(k, t, n1, dt_, dref_pos, dref_vel, dest, deul, dthr, dfd, dtd, rp, rv, npos, eta_c,
+            thr, fd, has_fd, obs_x, has_td):  # fmt: skip
+    """The flight software's part of log row k (team 0): as _LogWriter.record."""
+    dt_[k] = t
+    for i in range(n1):
+        for j in range(3):
+            dref_pos[k, i, j] = rp[i, j]
+            dref_vel[k, i, j] = rv[i, j]
+            dest[k, i, j] = npos[i, j]
+            deul[k, i, j] = eta_c[i, j]
+            dfd[k, i, j] = fd[i, j] if has_fd else 0.0
+            dtd[k, i, j] = obs_x[i, j, 1] if has_td else 0.0
+        dthr[k, i] = thr[i]
+
+
+class _FastLogWriter:
+    """_LogWriter's rows for the fast loop: the world's part (before the tick's physics) and the
+    flight computer's (after the tick), each one compiled call."""
+
+    def __init__(self, logw: _LogWriter, fc: FlightComputer) -> None:
+        self.logw, self.fc = logw, fc
+        d, c = logw.d, logw.controller
+        fo = getattr(c, "force_observer", None)
+        att = getattr(c, "attitude", None)
+        obs = None if att is None else att.observer
+        self._fd = (
+            (c._D_hat, True) if fo is not None else (np.zeros((fc.thrust.shape[0], 3)), False)
+        )
+        self._td = (obs.x, True) if obs is not None else (np.zeros((1, 3, 2)), False)
+        if fo is not None:
+            assert c._D_hat is fo.D_hat
+        self._d = (
+            d["t"],
+            d["ref_pos"],
+            d["ref_vel"],
+            d["est_pos"],
+            d["euler_cmd"],
+            d["thrust_cmd"],
+            d["force_dist_est"],
+            d["torque_dist_est"],
+        )
+        v = logw.views
+        self._w = (v["X"], v["Y"], v["tension"], v["dforce"], v["wind"], logw.n1)
+        self._wd = (d["pos"], d["euler"], d["payload_pos"], d["tension"], d["force_dist_true"],
+                    d["wind_speed"])  # fmt: skip
+
+    def record_world(self) -> int:
+        k = self.logw.rec.next_row()
+        if k >= 0:
+            wd = self._wd
+            _log_world(*self._w, wd[0][k], wd[1][k], wd[2][k], wd[3][k], wd[4][k], wd[5][k])
+        return k
+
+    def record_fc(self, k: int, t: float, ref: Reference) -> None:
+        fc = self.fc
+        _log_fc(k, t, self.logw.n1, *self._d, ref.pos, ref.vel, fc.nav.pos, fc.euler_cmd,
+                fc.thrust, *self._fd, *self._td)  # fmt: skip
 
 
 def _payload_clearance(world: World, box_lo: np.ndarray, box_hi: np.ndarray) -> float:

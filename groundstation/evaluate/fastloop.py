@@ -1,0 +1,370 @@
+"""The fast-time loop's "flight computer": sensors, estimator and both control loops of a tick in
+one compiled call.
+
+:func:`groundstation.evaluate.runner.run_mission` with ``RunConfig(fast=True)`` (the default) runs
+its event loop through :class:`FlightComputer`; ``fast=False`` runs the readable modular path
+(``TeamNavigation.update`` → ``controller.force_step`` → ``controller.attitude_step`` →
+``World.step``). Both compute the same thing with the same kernels: :func:`_tick` calls the
+modules' own compiled kernels (``_imu_ahrs_kernel``, ``_predict_kernel``, ``paper_force_step``,
+``attitude_step``, ``cascade_force_step``, ``cascade_attitude_step``) on the modules' own state
+arrays, in the order of the modular path, so the results are equal to rounding
+(tests/evaluate/test_fastloop.py). What it saves is the Python around them: the wrappers, the
+NavState / AttitudeCommand copies and one dispatch per kernel.
+
+The mocap path stays the modules' own (``Mocap.update``, ``NavEstimator.update``): on a tick where
+a mocap frame is due or delivered, the IMU/AHRS read-out and prediction run first (the fused
+navigation kernel of :mod:`.estimator`), then the mocap correction, then :func:`_tick` with the
+prediction switched off.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from groundstation.core.control import kernels as CK  # noqa: N812
+from groundstation.core.control.baselines import CascadeController
+from groundstation.core.control.paper import PaperController
+from groundstation.core.control.types import NavState
+from groundstation.core.estimation import _predict_kernel
+from groundstation.core.physics import _kernel as PK  # noqa: N812
+from groundstation.core.physics.sensors import _imu_ahrs_kernel
+from groundstation.evaluate.estimator import TeamNavigation, _imu_predict
+
+CTL_PAPER, CTL_CASCADE = 0, 1
+
+
+@njit(cache=True)
+def _tick(
+    do_predict, do_force, do_att, armed, r, sq, pdt, head, t_new, rp, rv, ra, fdt, adt, E,
+    have_prev, steps,
+    # static from here on (the modules' state arrays and constants)
+    ctl, X, sc, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, npos, nvel, ryaw,
+    FP, motor_y, f_cmd, v_prev, b_prev, D_hat,
+    PA, k3, k4, k5, cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd,
+    er_prev, der, prev_eta, prev_omega, trig,
+    cmass, cfmax, cgf, vi, cga, ri, rerr, cJ, ctmax, csc,
+    out_f, out_eta, out_tau, F, IB, C, L, wcmd,
+):  # fmt: skip
+    """One loop tick: [IMU/AHRS + prediction], nav read-out, [force loop], [attitude loop].
+
+    ``sc`` = (gyro noise, accel noise, gyro walk, accel walk, AHRS noise, qa, qb); ``csc`` =
+    (thrust-direction limit, tilt, vel_i limit, rate_i limit). Disarmed (``armed`` False), the
+    force loop commands zero thrust at the estimated attitude and the attitude loop zero torque
+    (the runner's behaviour after the plan). Then ``steps`` physics steps with the commands held
+    (World.step's kernel on the world's flat buffers; ``wcmd`` its command array). Returns the
+    steps done (fewer when the wind's noise block ran out), or −1 when a kernel rejected its
+    inputs.
+    """
+    n = X.shape[0]
+    if do_predict:
+        gyro = np.empty((n, 3))
+        accel = np.empty((n, 3))
+        eta = np.empty((n, 3))
+        _imu_ahrs_kernel(X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], gb, ab, off, gyro, accel, eta)
+        _predict_kernel(
+            x, P, yaw, eta, gyro, accel, pdt, sc[5], sc[6], acc, euler, bt, bx, bP, byaw, head,
+            t_new,
+        )  # fmt: skip
+        omega[:] = gyro
+    for i in range(n):
+        for k in range(3):
+            npos[i, k] = x[i, k, 0]
+            nvel[i, k] = x[i, k, 1]
+    if do_force:
+        if not armed:
+            for i in range(n):
+                out_f[i] = 0.0
+                for k in range(3):
+                    out_eta[i, k] = euler[i, k]
+        elif ctl == 0:
+            ok = CK.paper_force_step(
+                fdt, FP, npos, nvel, acc, euler, rp, rv, ra, ryaw, motor_y, f_cmd, v_prev,
+                b_prev, D_hat, out_f, out_eta,
+            )  # fmt: skip
+            if not ok:
+                return -1
+        else:
+            ok = CK.cascade_force_step(
+                fdt, cmass, npos, nvel, acc, rp, rv, ra, ryaw, cfmax, csc[0], csc[1], cgf,
+                csc[2], vi, out_f, out_eta,
+            )  # fmt: skip
+            if not ok:
+                return -1
+    if do_att:
+        if not armed:
+            out_tau[:] = 0.0
+        elif ctl == 0:
+            ok = CK.attitude_step(
+                adt, euler, omega, out_eta, PA, k3, k4, k5, cutoff, exact, observer, E, obs_x,
+                obs_y, amotor_y, tau_cmd, have_prev, er_prev, der, prev_eta, prev_omega, trig,
+                out_tau,
+            )  # fmt: skip
+            if not ok:
+                return -1
+        else:
+            ok = CK.cascade_attitude_step(
+                adt, euler, omega, out_eta, cJ, ctmax, cga, csc[3], ri, have_prev, rerr, out_tau
+            )
+            if not ok:
+                return -1
+    if steps <= 0:
+        return 0
+    for i in range(n):
+        wcmd[i, 0] = out_f[i]
+        for k in range(3):
+            wcmd[i, 1 + k] = out_tau[i, k]
+    return PK.run_packed(F, IB, C, L, steps)
+
+
+_Z1 = np.zeros(0)
+_Z2 = np.zeros((0, 3))
+_Z3 = np.zeros((0, 3, 2))
+_ZE = np.zeros((2, 5))
+_ZG = np.zeros((1, 3))
+
+
+def supports(controller: Any, nav_src: TeamNavigation) -> bool:
+    """Whether :class:`FlightComputer` can fly this controller and navigation source."""
+    if nav_src.perfect or not nav_src.fused:
+        return False
+    if type(controller) is CascadeController:
+        return controller._fast
+    if isinstance(controller, PaperController):
+        att = controller.attitude
+        fo = controller.force_observer
+        gains_ok = all(np.asarray(k).ndim in (1, 2) for k in (att.k3, att.k4, att.k5))
+        return controller._fast and att.fast and gains_ok and (fo is None or fo._primed)
+    return False
+
+
+class FlightComputer:
+    """Every drone's flight software (sensors → estimator → force loop → attitude loop) for the
+    fast-time loop, on the state arrays of ``nav_src`` and ``controller`` (which stay the state of
+    record: after any tick they hold what the modular path would hold).
+
+    ``tick(t, do_force, fdt, do_att, adt, armed, ref)`` runs one loop tick at runner time ``t``;
+    the commands are then in ``thrust`` (n,), ``euler_cmd`` (n, 3), ``torque`` (n, 3), the
+    estimate in ``nav`` (a NavState of buffers, overwritten every tick).
+    """
+
+    def __init__(self, controller: Any, nav_src: TeamNavigation) -> None:
+        if not supports(controller, nav_src):
+            raise ValueError("FlightComputer: unsupported controller or navigation source")
+        self.controller, self.nav_src = controller, nav_src
+        w = nav_src.world
+        su, est = nav_src.sensors, nav_src._estimator
+        n = w.n
+        ic, ac, c = su.imu.config, su.ahrs.config, est.config
+        self._sc = np.array(
+            [ic.gyro_noise, ic.accel_noise, ic.gyro_bias_walk, ic.accel_bias_walk, ac.noise,
+             c.accel_noise**2, c.bias_walk**2]
+        )  # fmt: skip
+        self._nbuf = c.buffer
+        self.thrust = np.zeros(n)
+        self.euler_cmd = np.zeros((n, 3))
+        self.torque = np.zeros((n, 3))
+        self._npos = np.zeros((n, 3))
+        self._nvel = np.zeros((n, 3))
+        self.nav = NavState(
+            pos=self._npos, vel=self._nvel, acc=est.acc, euler=est.euler, omega=est.omega
+        )
+        self._gyro, self._accel, self._eta = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        self._have_prev = False
+        self._prev_buf = np.zeros((n, 3))
+        self._att: Any = None
+        if type(controller) is CascadeController:
+            self._ctl = CTL_CASCADE
+            g = controller.gains
+            tf, ta = controller._gain_table()
+            self._cas = (
+                controller._mass, controller.team.f_max, tf, controller._vi, ta, controller._ri,
+                self._prev_buf, controller._J, controller.team.tau_max,
+                np.array([min(controller._tilt, np.pi / 2), controller._tilt,
+                          float(g.vel_i_limit), float(controller.rate_i_limit)]),
+            )  # fmt: skip
+            self._have_prev = controller._rate_err_prev is not None
+            if self._have_prev:
+                self._prev_buf[:] = controller._rate_err_prev
+            self._paper = (0.0, np.zeros((1, CK.PF_COLS)))
+            self._fo = (_Z1, _Z1, _Z2, _Z2, _Z2)
+            self._patt = (np.zeros((n, 7)), _ZG, _ZG, _ZG, 0.0, False, False)
+            self._pst = (_Z3, _Z2, _Z2, _Z2)
+            self._pst2 = (self._prev_buf, _Z2, _Z2, _Z2, np.zeros((n, 7)))
+        else:
+            self._ctl = CTL_PAPER
+            fo = controller.force_observer
+            att = controller.attitude
+            self._att = att
+            if fo is not None:
+                self._fo = (fo._motor.y, fo._f_cmd, fo._v_prev, fo._b_prev, fo.D_hat)
+                controller._D_hat = fo.D_hat  # as _force_step_fast leaves it
+            else:
+                self._fo = (_Z1, _Z1, _Z2, _Z2, controller._D_hat)
+            PA = CK.pack_attitude(att.inertia, att.tau_max, att._motor.tau)
+            ks = tuple(np.atleast_2d(np.asarray(k, dtype=float)) for k in (att.k3, att.k4, att.k5))
+            obs = att.observer
+            self._patt = (PA, *ks, att.cutoff_hz, att.torque_map == "exact", obs is not None)
+            self._have_prev = att._er_prev is not None
+            if self._have_prev:
+                self._prev_buf[:] = att._er_prev
+            trig = att._trig[0]
+            if trig.shape[0] != n:
+                trig = np.full((n, 7), np.nan)
+                att._trig = (trig,)
+            self._pst = ((obs.x, obs._y_prev) if obs is not None else (_Z3, _Z2)) + (
+                att._motor.y,
+                att.tau_cmd,
+            )
+            self._pst2 = (self._prev_buf, att._der, att._prev_eta, att._prev_omega, trig)
+            self._cas = (_Z1, _Z1, np.zeros((4, 3)), _Z2, np.zeros((4, 3)), _Z2, _Z2, _Z2, _Z2,
+                         np.zeros(4))  # fmt: skip
+        self._E_last: tuple = (None, None)
+        c = self.controller
+        self._static = (
+            self._ctl, w._X, self._sc, su.imu.gyro_bias, su.imu.accel_bias, su.ahrs.offset,
+            est.x, est.P, est.yaw, est.acc, est.euler, est.omega, est._bt, est._bx, est._bP,
+            est._byaw, self._npos, self._nvel, None,
+            c._fpack if self._ctl == CTL_PAPER else self._paper[1], *self._fo,
+            *self._patt, *self._pst, *self._pst2, *self._cas,
+            self.thrust, self.euler_cmd, self.torque, w._F, w._I, w._C, w._L, w._cmd,
+        )  # fmt: skip
+        self._yaw_slot = 18
+
+    def _eso(self, adt: float) -> np.ndarray:
+        """AttitudeLoop._step_fast's choice of the ESO discretisation for this dt."""
+        att = self._att
+        obs = None if att is None else att.observer
+        if obs is None or adt <= 0.0:
+            return _ZE
+        last = self._E_last
+        if last[0] == adt:
+            return last[1]
+        E = obs._discrete(float(adt))
+        self._E_last = (adt, E)
+        return E
+
+    def tick(
+        self,
+        t: float,
+        do_force: bool,
+        fdt: float,
+        do_att: bool,
+        adt: float,
+        armed: bool,
+        ref: Any,
+        steps: int = 0,
+    ) -> None:
+        """One loop tick at runner time ``t`` (see the class docstring), then ``steps`` physics
+        steps of the world with the new commands held (as ``World.step``)."""
+        ns = self.nav_src
+        su, est, w = ns.sensors, ns._estimator, ns.world
+        X = w._X
+        # --- SensorSuite.poll's bookkeeping (as TeamNavigation._update_fused) ---
+        ts = float(w._S[PK.S_T])
+        last = su._last_t
+        dts = w.dt if last is None else ts - last
+        su._last_t = ts
+        if su._row >= su._block.shape[0]:
+            su._block = su.imu.rng.standard_normal((64, 15 * w.n))
+            su._row = 0
+        r = su._block[su._row]
+        su._row += 1
+        sq = math.sqrt(max(dts, 0.0))
+        # --- NavEstimator.predict's bookkeeping ---
+        pdt = max(t - est.t, 0.0)
+        head = est._head = (est._head + 1) % self._nbuf
+        t_new = est.t = est.t + pdt
+        mo = su.mocap
+        q = mo._queue
+        mocap = ts + 1e-9 >= mo._next or (q and q[0].t_delivered <= ts + 1e-9)
+        sc = self._sc
+        if mocap:
+            # prediction first (the fused navigation kernel), then the modules' mocap path
+            _imu_predict(
+                X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], su.imu.gyro_bias,
+                su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,
+                est.x, est.P, est.yaw, pdt, sc[5], sc[6], est.acc, est.euler, est.omega,
+                est._bt, est._bx, est._bP, est._byaw, head, t_new,
+            )  # fmt: skip
+            mc = mo.update(ts, X[:, 0:3], X[:, 6:10], w._Y[:, 0:3])
+            if mc is not None:
+                est.update_sample_fast(mc)
+        if ref.yaw is not self._static[self._yaw_slot]:
+            st = list(self._static)
+            st[self._yaw_slot] = ref.yaw
+            self._static = tuple(st)
+        rc = _tick(
+            not mocap, do_force, do_att, armed, r, sq, pdt, head, t_new, ref.pos, ref.vel,
+            ref.acc, fdt, adt, self._eso(adt) if do_att else _ZE, self._have_prev, steps,
+            *self._static,
+        )  # fmt: skip
+        if rc < 0:
+            raise RuntimeError("FlightComputer: a control kernel rejected its inputs")
+        if do_att and armed and not self._have_prev:
+            self._have_prev = True
+            c = self.controller
+            if self._ctl == CTL_CASCADE:
+                c._rate_err_prev = self._prev_buf
+            else:
+                c.attitude._er_prev = self._prev_buf
+        if steps > 0:
+            if rc < steps:  # the noise block ran out at a wind update: World.step's refill
+                w._noise[:] = w._wind.draw_block(w._noise.shape[0])
+                w._nstate[0] = 0
+                step_world(w, self.thrust, self.torque, steps - rc)
+            elif w._ev_n[0] > w._events_read:
+                w._collect_events()
+
+
+def step_world(world: Any, thrust: np.ndarray, torque: np.ndarray, steps: int) -> None:
+    """``World.step`` (same kernel, same bookkeeping) without its argument conversions."""
+    cmd = world._cmd
+    cmd[:, 0] = thrust
+    cmd[:, 1:4] = torque
+    left = steps
+    F, IB, C, L = world._F, world._I, world._C, world._L
+    while left > 0:
+        left -= PK.run_packed(F, IB, C, L, left)
+        if left > 0:  # the noise block ran out at a wind update
+            world._noise[:] = world._wind.draw_block(world._noise.shape[0])
+            world._nstate[0] = 0
+    if world._ev_n[0] > world._events_read:
+        world._collect_events()
+
+
+__all__ = ["FlightComputer", "step_world", "supports"]
+
+
+def warm_up(team: Any) -> None:
+    """Compile (or load) the fast loop's kernels on ``team``: every controller, a mocap tick,
+    the physics steps and the log writers (called by :func:`groundstation.core.warmup.warm_up`)."""
+    from types import SimpleNamespace
+
+    from groundstation.core.control import make_controller
+    from groundstation.core.control.types import Reference
+    from groundstation.core.physics.world import World
+    from groundstation.evaluate import runner
+
+    n = team.n
+    pos = np.column_stack([np.arange(n, dtype=float), np.zeros(n), np.full(n, 0.1)])
+    mocap = SimpleNamespace(rate_hz=120.0, pos_noise=1e-3, yaw_noise=1e-3, latency=0.0, dropout=0.0)
+    mission = SimpleNamespace(sensors=SimpleNamespace(seed=0, mocap=mocap))
+    ref = Reference.hold(pos)
+    for name in ("paper", "cascade"):
+        world = World(team)
+        world.reset(pos[:, :2])
+        nav = TeamNavigation(world, mission)
+        ctl = make_controller(name, team)
+        ctl.reset(nav.update(0.0))
+        fc = FlightComputer(ctl, nav)
+        for j in range(3):  # the first is a mocap tick (prediction outside), then plain ticks
+            dt = 0.0025 if j else 0.0
+            fc.tick(0.0025 * j, True, dt, True, dt, True, ref, 2)
+        step_world(world, fc.thrust, fc.torque, 1)
+        rec = runner.LogRecorder(2, n, 1, list(range(n)))
+        logw = runner._FastLogWriter(runner._LogWriter(rec, world, ctl, n), fc)
+        logw.record_fc(logw.record_world(), 0.0, ref)

@@ -1,0 +1,82 @@
+"""The fast loop (one compiled flight-computer call per tick) flies exactly the modular path."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.core.control import make_controller
+from groundstation.core.physics.world import World
+from groundstation.evaluate.estimator import TeamNavigation
+from groundstation.evaluate.fastloop import supports
+from groundstation.evaluate.runner import RunConfig, run_mission
+from groundstation.mission import load_mission
+
+EXP1 = Path(__file__).resolve().parents[2] / "mission_files" / "paper_exp1_dynamic_formation.yaml"
+
+
+def _assert_same(fast, ref) -> None:
+    for f in dataclasses.fields(ref.log):
+        if f.name == "drone_ids":
+            continue
+        a, b = getattr(fast.log, f.name), getattr(ref.log, f.name)
+        assert a.shape == b.shape, f.name
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=f.name)
+    mf, mr = fast.metrics.to_json(), ref.metrics.to_json()
+    for m in (mf, mr):
+        m.pop("wall_seconds", None)
+    assert _close(mf, mr), (mf, mr)
+    assert fast.extra == ref.extra
+
+
+def _close(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(1.0, abs(b))
+    return a == b
+
+
+@pytest.mark.parametrize(
+    ("controller", "teams"), [("paper", 1), ("no-observer", 1), ("cascade", 1), ("paper", 3)]
+)
+def test_fast_loop_equals_reference_loop(controller: str, teams: int) -> None:
+    mission = load_mission(EXP1)
+    runs = [
+        run_mission(
+            mission,
+            RunConfig(controller=controller, teams=teams, seed=2, stop_after_s=25.0, fast=fast),
+        )
+        for fast in (True, False)
+    ]
+    assert np.abs(runs[0].log.pos).max() > 0.5  # the team flew
+    _assert_same(*runs)
+
+
+def test_fast_loop_equals_reference_through_landing_and_disarm() -> None:
+    """The whole mission: the plan's end disarms the loops (zero thrust and torque)."""
+    mission = load_mission(EXP1)
+    runs = [
+        run_mission(mission, RunConfig(controller=c, fast=f))
+        for c, f in (("paper", True), ("paper", False))
+    ]
+    assert runs[0].log.t[-1] > runs[0].plan.duration
+    _assert_same(*runs)
+
+
+def test_fast_loop_is_used_for_every_controller() -> None:
+    mission = load_mission(EXP1)
+    team = mission.team_params()
+    world = World(team, mission.environment(), mission.wind())
+    nav = TeamNavigation(world, mission)
+    for name in ("paper", "no-observer", "cascade"):
+        ctl = make_controller(name, team, mission.paper_gains(), mission.cascade_gains())
+        ctl.reset(nav.update(0.0))
+        assert supports(ctl, nav), name
+    assert not supports(ctl, TeamNavigation(world, mission, perfect=True))
