@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 MISSION ?= mission_files/paper_exp1_dynamic_formation.yaml
 
-.PHONY: demo test setup lint bench clean
+.PHONY: demo evaluate test setup lint bench clean
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -13,7 +13,10 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
-demo: setup  ## fly the paper's experiment 1 in fast time and write metrics and plots to out/
+demo: setup  ## the simulated stack in real time: SITL vehicles, one companion per drone, a flight
+	$(VENV)/bin/groundstation stack $(MISSION)
+
+evaluate: setup  ## the same mission in fast time: table, metrics.json and plots in out/
 	$(VENV)/bin/groundstation evaluate $(MISSION) --out out/$(notdir $(basename $(MISSION)))
 
 test: setup  ## the test command CI runs (fast subset; slow/soak/bench markers excluded)

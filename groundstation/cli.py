@@ -15,6 +15,7 @@ import sys
 from types import ModuleType
 
 COMMANDS: dict[str, tuple[str, str]] = {
+    "stack": ("stack", "run the whole simulated stack: SITL vehicles, companions and a flight"),
     "evaluate": ("evaluate", "fly a mission in fast time and report tracking metrics"),
     "gains": ("gains", "print the poles of every control loop and warn about bad ones"),
     "validate": ("validate", "check a mission file: schema, feasibility and safety"),
