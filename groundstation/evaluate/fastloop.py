@@ -11,10 +11,10 @@ arrays, in the order of the modular path, so the results are equal to rounding
 (tests/evaluate/test_fastloop.py). What it saves is the Python around them: the wrappers, the
 NavState / AttitudeCommand copies and one dispatch per kernel.
 
-The mocap path stays the modules' own (``Mocap.update``, ``NavEstimator.update``): on a tick where
-a mocap frame is due or delivered, the IMU/AHRS read-out and prediction run first (the fused
-navigation kernel of :mod:`.estimator`), then the mocap correction, then :func:`_tick` with the
-prediction switched off.
+The mocap sampling stays the module's own ``Mocap.update`` (queue, latency, dropouts), called
+before the tick's kernel (it reads only the world's truth and its own generator, so the order
+changes nothing); a delivered sample is fused inside :func:`_tick` after the prediction, as
+``NavEstimator.update`` does (:func:`groundstation.core.estimation._update_mocap_kernel`).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from groundstation.core.control import kernels as CK  # noqa: N812
 from groundstation.core.control.baselines import CascadeController
 from groundstation.core.control.paper import PaperController
 from groundstation.core.control.types import NavState
-from groundstation.core.estimation import _predict_kernel
+from groundstation.core.estimation import _predict_kernel, _update_mocap_kernel
 from groundstation.core.physics import _kernel as PK  # noqa: N812
 from groundstation.core.physics.sensors import _imu_ahrs_kernel
 from groundstation.evaluate.estimator import TeamNavigation, _imu_predict
@@ -39,8 +39,8 @@ CTL_PAPER, CTL_CASCADE = 0, 1
 
 @njit(cache=True)
 def _tick(
-    do_predict, do_force, do_att, armed, r, sq, pdt, head, t_new, rp, rv, ra, fdt, adt, E,
-    have_prev, steps,
+    do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
+    rp, rv, ra, fdt, adt, E, have_prev, steps,
     # static from here on (the modules' state arrays and constants)
     ctl, X, sc, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, npos, nvel, ryaw,
     FP, motor_y, f_cmd, v_prev, b_prev, D_hat,
@@ -49,9 +49,12 @@ def _tick(
     cmass, cfmax, cgf, vi, cga, ri, rerr, cJ, ctmax, csc,
     out_f, out_eta, out_tau, F, IB, C, L, wcmd,
 ):  # fmt: skip
-    """One loop tick: [IMU/AHRS + prediction], nav read-out, [force loop], [attitude loop].
+    """One loop tick: [IMU/AHRS + prediction], [mocap correction], nav read-out, [force loop],
+    [attitude loop].
 
-    ``sc`` = (gyro noise, accel noise, gyro walk, accel walk, AHRS noise, qa, qb); ``csc`` =
+    ``sc`` = (gyro noise, accel noise, gyro walk, accel walk, AHRS noise, qa, qb, mocap r², gate,
+    yaw gain); the mocap sample (``mz`` positions, ``myaw``, ``mvalid``, taken at ``mt``) is fused
+    as NavEstimator.update (:func:`_update_mocap_kernel`); ``csc`` =
     (thrust-direction limit, tilt, vel_i limit, rate_i limit). Disarmed (``armed`` False), the
     force loop commands zero thrust at the estimated attitude and the attitude loop zero torque
     (the runner's behaviour after the plan). Then ``steps`` physics steps with the commands held
@@ -70,6 +73,10 @@ def _tick(
             t_new,
         )  # fmt: skip
         omega[:] = gyro
+    if do_mocap:
+        _update_mocap_kernel(
+            mz, myaw, mvalid, mt, sc[7], sc[8], sc[9], bt, bx, bP, byaw, head, x, P, yaw, euler
+        )
     for i in range(n):
         for k in range(3):
             npos[i, k] = x[i, k, 0]
@@ -125,6 +132,7 @@ _Z2 = np.zeros((0, 3))
 _Z3 = np.zeros((0, 3, 2))
 _ZE = np.zeros((2, 5))
 _ZG = np.zeros((1, 3))
+_ZB = np.zeros(0, dtype=np.bool_)
 
 
 def supports(controller: Any, nav_src: TeamNavigation) -> bool:
@@ -161,7 +169,7 @@ class FlightComputer:
         ic, ac, c = su.imu.config, su.ahrs.config, est.config
         self._sc = np.array(
             [ic.gyro_noise, ic.accel_noise, ic.gyro_bias_walk, ic.accel_bias_walk, ac.noise,
-             c.accel_noise**2, c.bias_walk**2]
+             c.accel_noise**2, c.bias_walk**2, c.pos_noise**2, c.gate_sigma, c.yaw_gain]
         )  # fmt: skip
         self._nbuf = c.buffer
         self.thrust = np.zeros(n)
@@ -234,6 +242,24 @@ class FlightComputer:
         )  # fmt: skip
         self._yaw_slot = 18
 
+    def _standard(self, mc: Any) -> bool:
+        """A sample of the kind Mocap produces ((n, 3) float positions, (n,) yaw and validity),
+        which :func:`_tick` fuses as NavEstimator.update does."""
+        n = self._npos.shape[0]
+        z, yz, v = mc.drone_pos, mc.yaw, mc.drone_valid
+        return (
+            type(z) is np.ndarray
+            and z.shape == (n, 3)
+            and z.dtype == np.float64
+            and z.flags.c_contiguous
+            and type(yz) is np.ndarray
+            and yz.shape == (n,)
+            and yz.dtype == np.float64
+            and type(v) is np.ndarray
+            and v.shape == (n,)
+            and v.dtype == np.bool_
+        )
+
     def _eso(self, adt: float) -> np.ndarray:
         """AttitudeLoop._step_fast's choice of the ESO discretisation for this dt."""
         att = self._att
@@ -282,24 +308,35 @@ class FlightComputer:
         q = mo._queue
         mocap = ts + 1e-9 >= mo._next or (q and q[0].t_delivered <= ts + 1e-9)
         sc = self._sc
+        do_predict = True
+        mc = None
         if mocap:
-            # prediction first (the fused navigation kernel), then the modules' mocap path
-            _imu_predict(
-                X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], su.imu.gyro_bias,
-                su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,
-                est.x, est.P, est.yaw, pdt, sc[5], sc[6], est.acc, est.euler, est.omega,
-                est._bt, est._bx, est._bP, est._byaw, head, t_new,
-            )  # fmt: skip
+            # Mocap.update reads only the world's truth (and its own generator): sampled before
+            # the prediction it changes nothing; the sample is fused after it, in the kernel.
             mc = mo.update(ts, X[:, 0:3], X[:, 6:10], w._Y[:, 0:3])
-            if mc is not None:
-                est.update_sample_fast(mc)
+            if mc is not None and not self._standard(mc):
+                # an unusual sample: the prediction (fused navigation kernel), then est.update
+                _imu_predict(
+                    X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], su.imu.gyro_bias,
+                    su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,
+                    est.x, est.P, est.yaw, pdt, sc[5], sc[6], est.acc, est.euler, est.omega,
+                    est._bt, est._bx, est._bP, est._byaw, head, t_new,
+                )  # fmt: skip
+                est.update(mc)
+                do_predict = False
+                mc = None
         if ref.yaw is not self._static[self._yaw_slot]:
             st = list(self._static)
             st[self._yaw_slot] = ref.yaw
             self._static = tuple(st)
+        if mc is None:
+            mz, myaw, mvalid, mt = _Z2, _Z1, _ZB, 0.0
+        else:
+            mz, myaw, mvalid, mt = mc.drone_pos, mc.yaw, mc.drone_valid, float(mc.t)
         rc = _tick(
-            not mocap, do_force, do_att, armed, r, sq, pdt, head, t_new, ref.pos, ref.vel,
-            ref.acc, fdt, adt, self._eso(adt) if do_att else _ZE, self._have_prev, steps,
+            do_predict, mc is not None, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt,
+            head, t_new, ref.pos, ref.vel, ref.acc, fdt, adt, self._eso(adt) if do_att else _ZE,
+            self._have_prev, steps,
             *self._static,
         )  # fmt: skip
         if rc < 0:
