@@ -44,21 +44,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _handover_time(plan, alt: float) -> float:
-    lo, hi = 0.0, plan.takeoff_end
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if plan.sample(mid).pos[:, 2].min() >= alt:
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
 def run(args: argparse.Namespace) -> int:
     from groundstation.bus import codec as c
     from groundstation.bus.session import DEFAULT_ENDPOINT, AsyncBus, BusConfig
-    from groundstation.companion.harness import FlightHarness
+    from groundstation.companion.harness import FlightHarness, handover_time
     from groundstation.core.planning.reference import compile_plan
     from groundstation.mission import load_mission
 
@@ -126,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
                 say("take-off not reached (or interrupted): landing")
                 return 1
             await asyncio.sleep(1.0)
-            t0 = _handover_time(plan, args.handover)
+            t0 = handover_time(plan, args.handover)
             t1 = plan.landing_start + 2.0 if args.until is None else args.until
             play = asyncio.ensure_future(h.play(plan, t0, t1, rate_hz=args.rate))
             await asyncio.sleep(0.15)

@@ -11,6 +11,7 @@ import numpy as np
 
 from groundstation.bus import codec as c
 from groundstation.bus.session import AsyncBus, hub_config
+from groundstation.companion.harness import handover_time
 from groundstation.core.frames import GRAVITY
 from groundstation.core.planning.reference import compile_plan
 from groundstation.mission import load_mission
@@ -65,18 +66,6 @@ class FlightResult:
 
 def _events(st: Station) -> str:
     return "\n".join(f"{i}: {[f'{e.code.name}:{e.text}' for e in st.events[i]]}" for i in IDS)
-
-
-def handover_time(plan, alt: float) -> float:
-    """First plan time at which every drone's reference is at or above ``alt``."""
-    lo, hi = 0.0, plan.takeoff_end
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if plan.sample(mid).pos[:, 2].min() >= alt:
-            hi = mid
-        else:
-            lo = mid
-    return hi
 
 
 def _interp_rows(ts: np.ndarray, t_src: np.ndarray, v_src: np.ndarray) -> np.ndarray:
