@@ -37,17 +37,31 @@ from groundstation.evaluate.estimator import TeamNavigation, _imu_predict
 CTL_PAPER, CTL_CASCADE = 0, 1
 
 
-@njit(cache=True)
+# Rows of the flat constants-and-buffers array K (see FlightComputer._pack): 1-D or 2-D blocks.
+(K_SC, K_FP, K_PA, K_K3, K_K4, K_K5, K_CMASS, K_CFMAX, K_CGF, K_CGA, K_CJ, K_CTMAX, K_CSC,
+ K_NPOS, K_NVEL, K_OUTF, K_OUTETA, K_OUTTAU, K_PREV) = range(19)  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _k1(K, KL, i):
+    o = KL[i, 0]
+    return K[o : o + KL[i, 1]]
+
+
+@njit(cache=True, inline="always")
+def _k2(K, KL, i):
+    o = KL[i, 0]
+    return K[o : o + KL[i, 1] * KL[i, 2]].reshape((KL[i, 1], KL[i, 2]))
+
+
+@njit(cache=True, nogil=True)
 def _tick(
     do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
     rp, rv, ra, fdt, adt, E, have_prev, steps,
-    # static from here on (the modules' state arrays and constants)
-    ctl, X, sc, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, npos, nvel, ryaw,
-    FP, motor_y, f_cmd, v_prev, b_prev, D_hat,
-    PA, k3, k4, k5, cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd,
-    er_prev, der, prev_eta, prev_omega, trig,
-    cmass, cfmax, cgf, vi, cga, ri, rerr, cJ, ctmax, csc,
-    out_f, out_eta, out_tau, F, IB, C, L, wcmd,
+    # static from here on (the modules' state arrays; constants and own buffers in K)
+    ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
+    motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
 ):  # fmt: skip
     """One loop tick: [IMU/AHRS + prediction], [mocap correction], nav read-out, [force loop],
     [attitude loop].
@@ -58,10 +72,35 @@ def _tick(
     (thrust-direction limit, tilt, vel_i limit, rate_i limit). Disarmed (``armed`` False), the
     force loop commands zero thrust at the estimated attitude and the attitude loop zero torque
     (the runner's behaviour after the plan). Then ``steps`` physics steps with the commands held
-    (World.step's kernel on the world's flat buffers; ``wcmd`` its command array). Returns the
+    (World.step's kernel on the world's flat buffers F, IB, C, L). The constants and this flight
+    computer's own buffers come as blocks of the flat array K (row i of KL = offset, rows, cols;
+    cols 0: 1-D), the world's state X and commands from its flat buffers: every argument costs
+    the call ~0.15 µs of conversion, the arrays' views nothing. Returns the
     steps done (fewer when the wind's noise block ran out), or −1 when a kernel rejected its
     inputs.
     """
+    # views: the world's state and commands (its flat buffers), the K blocks
+    X = PK._v2(F, L, 0)
+    wcmd = PK._v2(F, L, 4)
+    sc = _k1(K, KL, K_SC)
+    npos = _k2(K, KL, K_NPOS)
+    nvel = _k2(K, KL, K_NVEL)
+    FP = _k2(K, KL, K_FP)
+    PA = _k2(K, KL, K_PA)
+    k3 = _k2(K, KL, K_K3)
+    k4 = _k2(K, KL, K_K4)
+    k5 = _k2(K, KL, K_K5)
+    er_prev = rerr = _k2(K, KL, K_PREV)
+    cmass = _k1(K, KL, K_CMASS)
+    cfmax = _k1(K, KL, K_CFMAX)
+    cgf = _k2(K, KL, K_CGF)
+    cga = _k2(K, KL, K_CGA)
+    cJ = _k2(K, KL, K_CJ)
+    ctmax = _k2(K, KL, K_CTMAX)
+    csc = _k1(K, KL, K_CSC)
+    out_f = _k1(K, KL, K_OUTF)
+    out_eta = _k2(K, KL, K_OUTETA)
+    out_tau = _k2(K, KL, K_OUTTAU)
     n = X.shape[0]
     if do_predict:
         gyro = np.empty((n, 3))
@@ -232,15 +271,49 @@ class FlightComputer:
                          np.zeros(4))  # fmt: skip
         self._E_last: tuple = (None, None)
         c = self.controller
-        self._static = (
-            self._ctl, w._X, self._sc, su.imu.gyro_bias, su.imu.accel_bias, su.ahrs.offset,
-            est.x, est.P, est.yaw, est.acc, est.euler, est.omega, est._bt, est._bx, est._bP,
-            est._byaw, self._npos, self._nvel, None,
-            c._fpack if self._ctl == CTL_PAPER else self._paper[1], *self._fo,
-            *self._patt, *self._pst, *self._pst2, *self._cas,
-            self.thrust, self.euler_cmd, self.torque, w._F, w._I, w._C, w._L, w._cmd,
+        PA, k3, k4, k5, cutoff, exact, observer = self._patt
+        obs_x, obs_y, amotor_y, tau_cmd = self._pst
+        _, der, prev_eta, prev_omega, trig = self._pst2
+        cmass, cfmax, cgf, vi, cga, ri, _, cJ, ctmax, csc = self._cas
+        FP = c._fpack if self._ctl == CTL_PAPER else self._paper[1]
+        self._pack(
+            self._sc, FP, PA, k3, k4, k5, cmass, cfmax, cgf, cga, cJ, ctmax, csc, self._npos,
+            self._nvel, self.thrust, self.euler_cmd, self.torque, self._prev_buf,
         )  # fmt: skip
-        self._yaw_slot = 18
+        self._static = (
+            self._ctl, self._K, self._KL, su.imu.gyro_bias, su.imu.accel_bias, su.ahrs.offset,
+            est.x, est.P, est.yaw, est.acc, est.euler, est.omega, est._bt, est._bx, est._bP,
+            est._byaw, None, *self._fo, cutoff, exact, observer, obs_x, obs_y, amotor_y,
+            tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, w._F, w._I, w._C, w._L,
+        )  # fmt: skip
+        self._yaw_slot = 16
+
+    def _pack(self, *arrays: np.ndarray) -> None:
+        """Copy the K_* blocks (constants and this object's own buffers) into one flat array K
+        and rebind the buffers (``thrust``, ``euler_cmd``, ``torque``, the nav read-out, the
+        previous-error buffer) as views of it."""
+        sizes = [int(np.asarray(a).size) for a in arrays]
+        K = np.zeros(max(1, sum(sizes)))
+        KL = np.zeros((len(arrays), 3), dtype=np.int64)
+        views = []
+        off = 0
+        for i, a in enumerate(arrays):
+            a = np.asarray(a, dtype=float)
+            rows = a.shape[0]
+            cols = a.shape[1] if a.ndim == 2 else 0
+            v = K[off : off + a.size].reshape(a.shape)
+            v[...] = a
+            KL[i] = (off, rows, cols)
+            views.append(v)
+            off += a.size
+        self._K, self._KL = K, KL
+        self._npos, self._nvel = views[K_NPOS], views[K_NVEL]
+        self.thrust, self.euler_cmd, self.torque = views[K_OUTF], views[K_OUTETA], views[K_OUTTAU]
+        self._prev_buf = views[K_PREV]
+        est = self.nav_src._estimator
+        self.nav = NavState(
+            pos=self._npos, vel=self._nvel, acc=est.acc, euler=est.euler, omega=est.omega
+        )
 
     def _standard(self, mc: Any) -> bool:
         """A sample of the kind Mocap produces ((n, 3) float positions, (n,) yaw and validity),

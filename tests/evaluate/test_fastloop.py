@@ -44,7 +44,8 @@ def _close(a, b) -> bool:
 
 
 @pytest.mark.parametrize(
-    ("controller", "teams"), [("paper", 1), ("no-observer", 1), ("cascade", 1), ("paper", 3)]
+    ("controller", "teams"),
+    [("paper", 1), ("no-observer", 1), ("cascade", 1), ("paper", 3), ("cascade", 12)],
 )
 def test_fast_loop_equals_reference_loop(controller: str, teams: int) -> None:
     mission = load_mission(EXP1)
