@@ -596,7 +596,8 @@ class FlightController:
         if self.params["VISO_TYPE"] == 0:
             self.counters.unhandled += 1
             return
-        self.nav.correct(self.row, now, pos_enu, yaw_enu, vel_enu)
+        delay = max(float(self.params["VISO_DELAY_MS"]), 0.0) * 1e-3
+        self.nav.correct(self.row, now, pos_enu, yaw_enu, vel_enu, delay=delay)
 
     def _on_att_pos_mocap(self, link: int, msg, now: float) -> list[Outgoing]:
         q = tuple(float(v) for v in msg.q)
