@@ -54,7 +54,3 @@ def warm_up(n: int = 3) -> None:
     frames.euler_to_rot_fast(nav.euler)
     frames.body_rates_to_euler_rates_fast(nav.euler, nav.omega)
     hanging_equilibrium_many(pos[None, :, :], team.cable_length, float(team.payload_mass[0]))
-    # the fast-time evaluator's flight computer (groundstation.evaluate.fastloop)
-    from groundstation.evaluate.fastloop import warm_up as warm_up_fast_loop
-
-    warm_up_fast_loop(team)

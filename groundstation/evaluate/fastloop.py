@@ -451,7 +451,8 @@ __all__ = ["FlightComputer", "step_world", "supports"]
 
 def warm_up(team: Any) -> None:
     """Compile (or load) the fast loop's kernels on ``team``: every controller, a mocap tick,
-    the physics steps and the log writers (called by :func:`groundstation.core.warmup.warm_up`)."""
+    the physics steps and the log writers. The core's own kernels are
+    :func:`groundstation.core.warmup.warm_up`'s (the core must not import this shell)."""
     from types import SimpleNamespace
 
     from groundstation.core.control import make_controller
