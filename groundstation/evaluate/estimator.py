@@ -75,7 +75,6 @@ class TeamNavigation:
         base = int(mission.sensors.seed) * 1000 + int(seed) * 7919
         mocap = mocap_config(mission)
         self.sensors = SensorSuite(world, SensorConfig(mocap=mocap), seed=base)
-        self._mocap_period_steps = max(1, round(1.0 / (mocap.rate_hz * world.dt)))
         self._estimator: Any = None
         if not perfect:
             from groundstation.core.estimation import NavEstimator
@@ -86,13 +85,6 @@ class TeamNavigation:
         self._accel = np.empty((n, 3))
         self._eta = np.empty((n, 3))
         self._consts: tuple | None = None
-
-    def next_step(self, k: int) -> int:
-        """The next physics step at which a sensor must be sampled (after step k)."""
-        if self.perfect:
-            return k + 10**9
-        p = self._mocap_period_steps
-        return (k // p + 1) * p
 
     def update(self, t: float) -> NavState:
         w = self.world

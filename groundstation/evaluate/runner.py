@@ -1,7 +1,8 @@
 """Fast-time closed loop: a mission's references, a controller, sensors and the physics world.
 
 The loop is event driven on the physics step grid (dt = 1 ms by default): the world advances in
-one call to the next force-loop tick (400 Hz), attitude-loop tick (200 Hz) or sensor sample, so
+one call to the next force-loop tick (400 Hz) or attitude-loop tick (200 Hz); the sensors are
+read when the loops poll them (the mocap delivers what its rate and latency allow by then), so
 Python runs per loop tick and the compiled kernel runs the physics steps in between. Rates are the
 controller's own (``force_rate_hz``, ``attitude_rate_hz``); each loop is given the time since it
 last ran as its ``dt``. Nothing here reads a clock except the injected ``clock``, used only to
