@@ -25,8 +25,6 @@ from numba import njit
 from groundstation.core.control.types import NavState
 from groundstation.core.estimation import _predict_kernel
 from groundstation.core.physics.sensors import (
-    MocapConfig,
-    SensorConfig,
     SensorSuite,
     _imu_ahrs_kernel,
 )
@@ -45,18 +43,6 @@ def _imu_predict(
     omega[:] = gyro
 
 
-def mocap_config(mission: Any) -> MocapConfig:
-    """The mission's ``sensors.mocap`` section as the physics sensor model's config."""
-    m = mission.sensors.mocap
-    return MocapConfig(
-        rate_hz=m.rate_hz,
-        pos_noise=m.pos_noise,
-        att_noise=m.yaw_noise,
-        latency=m.latency,
-        dropout_prob=m.dropout,
-    )
-
-
 class TeamNavigation:
     """Sensors + estimator for every drone of a world; ``update(t)`` → NavState."""
 
@@ -73,8 +59,7 @@ class TeamNavigation:
         self.fused = fused
         n = world.n
         base = int(mission.sensors.seed) * 1000 + int(seed) * 7919
-        mocap = mocap_config(mission)
-        self.sensors = SensorSuite(world, SensorConfig(mocap=mocap), seed=base)
+        self.sensors = SensorSuite(world, mission.sensor_config(), seed=base)
         self._estimator: Any = None
         if not perfect:
             from groundstation.core.estimation import NavEstimator
@@ -148,4 +133,4 @@ class TeamNavigation:
         return est.nav()
 
 
-__all__ = ["TeamNavigation", "mocap_config"]
+__all__ = ["TeamNavigation"]

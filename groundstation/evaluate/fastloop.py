@@ -457,13 +457,16 @@ def warm_up(team: Any) -> None:
 
     from groundstation.core.control import make_controller
     from groundstation.core.control.types import Reference
+    from groundstation.core.physics.sensors import MocapConfig, SensorConfig
     from groundstation.core.physics.world import World
     from groundstation.evaluate import runner
 
     n = team.n
     pos = np.column_stack([np.arange(n, dtype=float), np.zeros(n), np.full(n, 0.1)])
-    mocap = SimpleNamespace(rate_hz=120.0, pos_noise=1e-3, yaw_noise=1e-3, latency=0.0, dropout=0.0)
-    mission = SimpleNamespace(sensors=SimpleNamespace(seed=0, mocap=mocap))
+    sensors = SensorConfig(
+        mocap=MocapConfig(rate_hz=120.0, pos_noise=1e-3, att_noise=1e-3, latency=0.0)
+    )
+    mission = SimpleNamespace(sensors=SimpleNamespace(seed=0), sensor_config=lambda: sensors)
     ref = Reference.hold(pos)
     for name in ("paper", "cascade"):
         world = World(team)

@@ -6,8 +6,9 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from groundstation.core.geometry import Environment
+    from groundstation.core.physics.sensors import SensorConfig
     from groundstation.core.physics.wind import WindConfig
-    from groundstation.mission.schema import EnvironmentSpec, WindSpec
+    from groundstation.mission.schema import EnvironmentSpec, SensorsSpec, WindSpec
 
 
 def environment_from_spec(spec: EnvironmentSpec) -> Environment:
@@ -47,4 +48,21 @@ def wind_from_spec(spec: WindSpec) -> WindConfig:
         gust_vertical_ratio=g.vertical_ratio,
         update_hz=spec.update_hz,
         blowers=blowers,
+    )
+
+
+def sensors_from_spec(spec: SensorsSpec) -> SensorConfig:
+    """``SensorsSpec`` → :class:`groundstation.core.physics.sensors.SensorConfig` (the mocap
+    section; IMU and AHRS keep the sensor models' defaults)."""
+    from groundstation.core.physics.sensors import MocapConfig, SensorConfig
+
+    m = spec.mocap
+    return SensorConfig(
+        mocap=MocapConfig(
+            rate_hz=m.rate_hz,
+            pos_noise=m.pos_noise,
+            att_noise=m.yaw_noise,
+            latency=m.latency,
+            dropout_prob=m.dropout,
+        )
     )

@@ -521,6 +521,12 @@ class Mission(_Model):
 
         return wind_from_spec(self.wind_spec)
 
+    def sensor_config(self) -> Any:
+        """The core sensor models' config (:mod:`groundstation.core.physics.sensors`)."""
+        from groundstation.mission.convert import sensors_from_spec
+
+        return sensors_from_spec(self.sensors)
+
     def to_document(self) -> dict[str, Any]:
         """A plain JSON-able dict that parses back to an equal mission."""
         return self.model_dump(mode="json", by_alias=True)
