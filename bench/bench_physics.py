@@ -24,9 +24,9 @@ REPEATS = 5
 """Best of REPEATS: the machine is shared."""
 
 
-def hover_world(teams: int) -> World:
+def hover_world(teams: int, parallel: bool | None = None) -> World:
     team = paper_team(3).tiled(teams)
-    w = World(team, wind=WIND, seed=0)
+    w = World(team, wind=WIND, seed=0, parallel=parallel)
     rng = np.random.default_rng(0)
     base = np.array([[0.0, 0.0, 1.8], [1.0, 0.6, 1.8], [1.0, -0.6, 1.8]])
     pos = np.concatenate([base + rng.normal(0, 0.01, (3, 3)) for _ in range(teams)])
@@ -52,19 +52,21 @@ def main() -> None:
         print(
             f"n=3    steps/call={steps:5d}: {dt / (calls * steps) * 1e6:7.2f} µs per physics step"
         )
-    w = hover_world(100)
-    f = np.full(300, (0.8 + 0.1) * GRAVITY)
-    tau = np.zeros((300, 3))
-    w.step(f, tau, 10)
-    steps = 2000
-    dt = np.inf
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        for _ in range(steps // 10):
-            w.step(f, tau, 10)
-        dt = min(dt, time.perf_counter() - t0)
-    print(f"n=300  {300 * steps / dt:,.0f} drone-steps/s = {300 * steps * 1e-3 / dt:,.0f} "
-          f"drone-seconds per wall second at 1 kHz")  # fmt: skip
+    for parallel in (False, True):
+        w = hover_world(100, parallel)
+        f = np.full(300, (0.8 + 0.1) * GRAVITY)
+        tau = np.zeros((300, 3))
+        w.step(f, tau, 10)
+        steps = 2000
+        dt = np.inf
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            for _ in range(steps // 2):
+                w.step(f, tau, 2)
+            dt = min(dt, time.perf_counter() - t0)
+        print(f"n=300  {'parallel' if parallel else 'serial  '} (2 steps per call) "
+              f"{300 * steps / dt:,.0f} drone-steps/s = {300 * steps * 1e-3 / dt:,.0f} "
+              f"drone-seconds per wall second at 1 kHz")  # fmt: skip
     est = NavEstimator(3)
     a = np.tile([0.0, 0.0, GRAVITY], (3, 1))
     z = np.zeros((3, 3))

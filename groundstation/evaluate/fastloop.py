@@ -438,7 +438,7 @@ def step_world(world: Any, thrust: np.ndarray, torque: np.ndarray, steps: int) -
     left = steps
     F, IB, C, L = world._F, world._I, world._C, world._L
     while left > 0:
-        left -= PK.run_packed(F, IB, C, L, left)
+        left -= world._run(F, IB, C, L, left)
         if left > 0:  # the noise block ran out at a wind update
             world._noise[:] = world._wind.draw_block(world._noise.shape[0])
             world._nstate[0] = 0

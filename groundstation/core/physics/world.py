@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -83,6 +84,23 @@ def _team_pairs(payload_of: NDArray[np.int64]) -> NDArray[np.int64]:
     return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
 
+def _islands(
+    payload_of: NDArray[np.int64], n_payloads: int, pairs: NDArray[np.int64]
+) -> NDArray[np.int64]:
+    """Rows (d0, d1, p0, p1, m0, m1): the drones, payloads and drone pairs of each independent
+    island (a payload and its drones). Drones must be grouped by payload in payload order (as
+    ``TeamParams.tiled`` lays teams out); otherwise the world is one island."""
+    n = len(payload_of)
+    m = pairs.shape[0]
+    if n == 0 or n_payloads < 2 or np.any(np.diff(payload_of) < 0):
+        return np.array([[0, n, 0, n_payloads, 0, m]], dtype=np.int64)
+    j = np.arange(n_payloads)
+    d = np.searchsorted(payload_of, j, side="left"), np.searchsorted(payload_of, j, side="right")
+    pa = payload_of[pairs[:, 0]] if m else np.zeros(0, dtype=np.int64)
+    mm = np.searchsorted(pa, j, side="left"), np.searchsorted(pa, j, side="right")
+    return np.column_stack([d[0], d[1], j, j + 1, mm[0], mm[1]]).astype(np.int64)
+
+
 class World:
     """A vectorised world of quadcopters carrying cable-suspended point-mass payloads."""
 
@@ -95,7 +113,12 @@ class World:
         seed: int = 0,
         contact: ContactConfig | None = None,
         event_capacity: int = 1024,
+        parallel: bool | None = None,
     ) -> None:
+        """``parallel``: step the independent islands (a payload and its drones; in a batched
+        world, the teams) on numba's threads; the same result bit for bit either way. None:
+        when there are at least 2 islands and 32 drones (below that the threads' start-up costs
+        more than they save)."""
         self.team = team
         self.env = env or Environment()
         self.wind_config = wind or WindConfig()
@@ -122,6 +145,13 @@ class World:
         self._Q = Q
         self._pof = np.ascontiguousarray(team.payload_of, dtype=np.int64)
         self._pairs = _team_pairs(self._pof)
+        self._isl = _islands(self._pof, p, self._pairs)
+        n_isl = self._isl.shape[0]
+        self.parallel = (n_isl >= 2 and n >= 32) if parallel is None else bool(parallel)
+        cap = int(event_capacity) if n_isl == 1 else max(64, int(event_capacity) // n_isl)
+        self._ev_fc = np.zeros((n_isl * cap, 5))
+        self._ev_ic = np.zeros((n_isl * cap, 4), dtype=np.int64)
+        self._ev_nc = np.zeros((n_isl, 2), dtype=np.int64)
         lo, hi = self.env.box_arrays()
         self._box_lo, self._box_hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
         self._obstacles = (*(b.name for b in self.env.boxes), "ceiling", "floor", "drone")
@@ -204,6 +234,7 @@ class World:
         self._coll[:n, nb + 1] = X[:, K.X_CONTACT]
         self._coll[n : n + p, nb + 1] = Y[:, K.Y_CONTACT]
         self._ev_n[:] = 0
+        self._ev_nc[:] = 0
         self._events_read = 0
         self.collisions: list[CollisionEvent] = []
         self.slack_events: list[SlackEvent] = []
@@ -211,8 +242,11 @@ class World:
         self._wind.reset(self.seed if seed is None else seed)
         self._gp, self._bp = self._wind.kernel_arrays(self._gust_steps * self.dt)
         self._noise = self._wind.draw_block(64)
-        # [row of the noise block, steps to the next wind update, steps between updates]
-        self._nstate = np.array([0, self._gust_steps, self._gust_steps], dtype=np.int64)
+        # [row of the noise block, steps to the next wind update, steps between updates,
+        #  island ranges for the parallel kernel (numba's thread count)]
+        self._nstate = np.array(
+            [0, self._gust_steps, self._gust_steps, numba.get_num_threads()], dtype=np.int64
+        )
         # initialise tensions, taut flags and the disturbance read-out without moving anything
         self._refresh_cables()
         ext = np.linalg.norm(Y[self._pof, 0:3] - X[:, 0:3], axis=1) - self.team.cable_length
@@ -235,7 +269,8 @@ class World:
             "slack_since": self._slack_since, "dforce": self._dforce, "wind_out": self._wind_out,
             "ev_f": self._ev_f, "pof": self._pof, "nstate": self._nstate, "pairs": self._pairs,
             "ev_i": self._ev_i, "ev_n": self._ev_n, "taut": self._taut, "coll": self._coll,
-            "pair_coll": self._pair_coll,
+            "pair_coll": self._pair_coll, "isl": self._isl, "ev_fc": self._ev_fc,
+            "ev_ic": self._ev_ic, "ev_nc": self._ev_nc,
         }  # fmt: skip
         layout = []
         bufs = []
@@ -275,6 +310,10 @@ class World:
         )
         self._pairs, self._ev_i, self._ev_n = v["pairs"], v["ev_i"], v["ev_n"]
         self._taut, self._coll, self._pair_coll = v["taut"], v["coll"], v["pair_coll"]
+        self._isl, self._ev_fc, self._ev_ic, self._ev_nc = (
+            v["isl"], v["ev_fc"], v["ev_ic"], v["ev_nc"]
+        )  # fmt: skip
+        self._run = K.run_packed_parallel if self.parallel else K.run_packed
 
     def set_fixed(self, fixed: ArrayLike) -> None:
         """Hold (True) or release drones (an anchor option for tests and ground rigs)."""
@@ -296,8 +335,9 @@ class World:
         cmd[:, 1:4] = torque_cmd
         left = int(steps)
         F, IB, C, L = self._F, self._I, self._C, self._L
+        run = self._run
         while left > 0:
-            done = K.run_packed(F, IB, C, L, left)
+            done = run(F, IB, C, L, left)
             left -= done
             if left > 0:  # the noise block ran out at a wind update
                 self._noise[:] = self._wind.draw_block(self._noise.shape[0])
