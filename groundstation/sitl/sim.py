@@ -15,7 +15,6 @@ Both loops run once per control period.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
@@ -46,28 +45,6 @@ BARO_FALLBACK_AFTER = 0.3
 """s without external navigation after which the estimator fuses the barometer for height."""
 BARO_NOISE = 0.05
 """m, white noise of the simulated barometer"""
-
-
-def reset_rows(live: Any, fresh: Any, rows: Array, n: int, depth: int = 0) -> None:
-    """Copy rows ``rows`` of every (n, ...) array attribute of ``fresh`` into ``live``,
-    recursively: a per-vehicle reset of a vectorised controller that only holds arrays."""
-    if depth > 4 or not hasattr(live, "__dict__"):
-        return
-    for key, val in vars(live).items():
-        other = getattr(fresh, key, None)
-        if isinstance(val, np.ndarray):
-            if (
-                isinstance(other, np.ndarray)
-                and val.ndim >= 1
-                and val.shape[0] == n
-                and other.shape == val.shape
-            ):
-                val[rows] = other[rows]
-        elif val is None or isinstance(val, (int, float, str, bool, tuple)):
-            continue
-        elif hasattr(val, "__dict__") and not callable(val):
-            reset_rows(val, other, rows, n, depth + 1)
-    # arrays that are still None in live (e.g. a previous-error memory) simply stay None
 
 
 class SitlSim:
@@ -157,24 +134,9 @@ class SitlSim:
         self.att.k5 = np.array([g.k5 for g in gains])
 
     def _reset_vehicles(self, rows: Array, ns: NavState) -> None:
-        fresh_c = CascadeController(self.team, self.cascade.gains)
-        fresh_c.reset(ns)
-        if self.cascade._rate_err_prev is None:
-            self.cascade._rate_err_prev = np.zeros((self.n, 3))
-        reset_rows(self.cascade, fresh_c, rows, self.n)
-        fresh_p = PaperController(self.team, self._pg)
-        fresh_p.attitude.k3, fresh_p.attitude.k4, fresh_p.attitude.k5 = (
-            self.att.k3,
-            self.att.k4,
-            self.att.k5,
-        )
-        fresh_p.attitude.reset(ns.euler, ns.omega)
-        if self.att._er_prev is None:
-            self.att._er_prev = np.zeros((self.n, 3))
-        fresh_p.attitude._er_prev = (
-            self.att.k4 * 0.0 - ns.omega
-        )  # a zero-error memory: no derivative kick
-        reset_rows(self.att, fresh_p.attitude, rows, self.n)
+        """Vehicles ``rows`` (re)start: their loops start afresh from ``ns``, the others' go on."""
+        self.cascade.reset(ns, rows=rows)
+        self.att.reset(ns.euler, ns.omega, rows=rows)
         self._climb_i[rows] = 0.0
 
     def step(self) -> list[tuple[int, Outgoing]]:

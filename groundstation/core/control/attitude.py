@@ -37,6 +37,7 @@ from scipy.linalg import expm
 
 from groundstation.core.control import kernels
 from groundstation.core.control.force import MotorLag
+from groundstation.core.control.types import Rows, row_index
 from groundstation.core.frames import body_rates_to_euler_rates, euler_rate_matrix, wrap_angle
 
 Array = NDArray[np.float64]
@@ -151,8 +152,23 @@ class TorqueObserver:
     def D_hat(self) -> Array:
         return self.x[..., 1]
 
-    def reset(self, euler_rate: ArrayLike, D0: ArrayLike | None = None) -> None:
+    def reset(
+        self, euler_rate: ArrayLike, D0: ArrayLike | None = None, *, rows: ArrayLike | None = None
+    ) -> None:
+        """Start at ζ̂2 = ``euler_rate`` (n, 3), D̂ = ``D0`` (default 0).
+
+        ``rows`` (indices or a boolean (n,) mask): only those drones, from the same rows of the
+        arguments, in place; the other drones' state is untouched.
+        """
         y = np.asarray(euler_rate, dtype=float)
+        if rows is not None:
+            idx = row_index(rows, self.x.shape[0])
+            self.x[idx] = 0.0
+            self.x[idx, :, 0] = y[idx]
+            if D0 is not None:
+                self.x[idx, :, 1] = np.broadcast_to(np.asarray(D0, dtype=float), y.shape)[idx]
+            self._y_prev[idx] = y[idx]
+            return
         self.x = np.zeros((*y.shape, 2))
         self.x[..., 0] = y
         if D0 is not None:
@@ -204,6 +220,10 @@ class AttitudeLoop:
 
     State arrays (``tau_cmd``, the observer's, the motor model's, ...) are updated in place by the
     compiled :meth:`step`; set ``fast = False`` to run :meth:`step_reference` instead.
+
+    The derivative filter has no memory after a :meth:`reset` (``_er_prev`` None): its first run
+    only stores e_r. After a per-row reset, ``_er_unset`` lists the rows whose memory is unset
+    until the next run (the other rows keep theirs).
     """
 
     fast: bool = True
@@ -237,7 +257,9 @@ class AttitudeLoop:
         self._der = np.zeros((n, 3))
         self._prev_eta = np.zeros((n, 3))
         self._prev_omega = np.zeros((n, 3))
-        # Kernel caches (tuples, so that per-row resets of array attributes leave them alone).
+        self._er_unset: Rows | None = None
+        """Rows whose e_r memory is unset while ``_er_prev`` holds the others' (see reset)."""
+        # Kernel caches.
         self._packed: tuple = (None, None, None, None)
         self._eso_last: tuple = (None, None, None)
         self._trig: tuple = (np.full((n, 7), np.nan),)
@@ -248,9 +270,27 @@ class AttitudeLoop:
             return np.zeros_like(self.tau_cmd)
         return self.observer.D_hat.copy()
 
-    def reset(self, euler: ArrayLike, omega: ArrayLike, tau: ArrayLike | None = None) -> None:
+    def reset(
+        self,
+        euler: ArrayLike,
+        omega: ArrayLike,
+        tau: ArrayLike | None = None,
+        *,
+        rows: ArrayLike | None = None,
+    ) -> None:
+        """Forget the loop's state (observer, derivative filter, motor model) and start from the
+        attitude ``euler`` and body rates ``omega`` (n, 3), with torque ``tau`` acting (default 0).
+
+        ``rows`` (indices or a boolean (n,) mask): reset only those drones, from the same rows of
+        the arguments, exactly as a fresh reset would (their next run has no derivative memory);
+        the state arrays are updated in place and the other drones' state is untouched.
+        """
         eta = np.asarray(euler, dtype=float)
         w = np.asarray(omega, dtype=float)
+        if rows is not None:
+            self._reset_rows(row_index(rows, self.tau_cmd.shape[0]), eta, w, tau)
+            return
+        self._er_unset = None
         self.tau_cmd = (
             np.zeros_like(eta)
             if tau is None
@@ -263,6 +303,25 @@ class AttitudeLoop:
         self._prev_omega = w.copy()
         if self.observer is not None:
             self.observer.reset(body_rates_to_euler_rates(eta, w))
+
+    def _reset_rows(self, idx: Rows, eta: Array, w: Array, tau: ArrayLike | None) -> None:
+        """:meth:`reset` of rows ``idx``, in place."""
+        shape = self.tau_cmd.shape
+        tau0 = np.zeros(shape) if tau is None else np.broadcast_to(np.asarray(tau, float), shape)
+        self.tau_cmd[idx] = tau0[idx]
+        self._motor.reset(tau0, rows=idx)
+        self._der[idx] = 0.0
+        self._prev_eta[idx] = eta[idx]
+        self._prev_omega[idx] = w[idx]
+        deta = body_rates_to_euler_rates(eta, w)
+        if self._er_prev is not None:
+            # The rows' memory is unset (_er_unset); the value is the zero-angle-error e_r, so a
+            # reader that ignores the mask gets no derivative kick at zero error.
+            self._er_prev[idx] = -deta[idx]
+            old = self._er_unset
+            self._er_unset = np.unique(idx if old is None else np.concatenate([old, idx]))
+        if self.observer is not None:
+            self.observer.reset(deta, rows=idx)
 
     def _applied_accel(self, tau: Array, eta: Array, omega: Array) -> Array:
         """Euler acceleration the model attributes to body torque τ (the ESO input u)."""
@@ -311,6 +370,7 @@ class AttitudeLoop:
         have_prev = er_prev is not None
         if not have_prev:
             er_prev = np.empty_like(tau_cmd)
+        unset = self._er_unset if have_prev else None
         obs = self.observer
         if obs is not None:
             E = _NONE_E
@@ -324,19 +384,50 @@ class AttitudeLoop:
             x, y_prev = obs.x, obs._y_prev
         else:
             E, x, y_prev = _NONE_E, _NONE3, _NONE2
+        state = (x, y_prev, motor.y, tau_cmd, self._der, self._prev_eta, self._prev_omega, trig)
+        args = (dt, euler, omega, euler_d, packed[3], E, obs is not None)
         try:
-            ok = kernels.attitude_step(
-                dt, euler, omega, euler_d, packed[3], self.k3, self.k4, self.k5,
-                self.cutoff_hz, self.torque_map == "exact", obs is not None,
-                E, x, y_prev, motor.y, tau_cmd, have_prev, er_prev, self._der,
-                self._prev_eta, self._prev_omega, trig, out,
-            )  # fmt: skip
+            if unset is not None:
+                # Rows without derivative memory: the same kernel without memory, on copies.
+                alt = tuple(a.copy() for a in state)
+                alt_er, alt_out = np.empty_like(tau_cmd), np.empty_like(out)
+                if not self._kernel(*args, alt, False, alt_er, alt_out):
+                    return None
+            if not self._kernel(*args, state, have_prev, er_prev, out):
+                return None
         except (TypeError, NumbaError):  # gains of an unusual type: the reference handles them
             return None
-        if not ok:
-            return None
+        if unset is not None:
+            for a, b in zip((*state, er_prev, out), (*alt, alt_er, alt_out), strict=True):
+                if a.shape[0] == out.shape[0]:  # not an unused placeholder
+                    a[unset] = b[unset]
+        self._er_unset = None
         self._er_prev = er_prev
         return out
+
+    def _kernel(
+        self,
+        dt: float,
+        euler: Array,
+        omega: Array,
+        euler_d: Array,
+        PA: Array,
+        E: Array,
+        observer: bool,
+        state: tuple[Array, ...],
+        have_prev: bool,
+        er_prev: Array,
+        out: Array,
+    ) -> bool:
+        """One kernel call; ``state`` = (x, y_prev, motor y, tau_cmd, der, prev η, prev ω, trig)."""
+        x, y_prev, motor_y, tau_cmd, der, prev_eta, prev_omega, trig = state
+        ok = kernels.attitude_step(
+            dt, euler, omega, euler_d, PA, self.k3, self.k4, self.k5,
+            self.cutoff_hz, self.torque_map == "exact", observer,
+            E, x, y_prev, motor_y, tau_cmd, have_prev, er_prev, der,
+            prev_eta, prev_omega, trig, out,
+        )  # fmt: skip
+        return bool(ok)
 
     def step_reference(
         self, dt: float, euler: ArrayLike, omega: ArrayLike, euler_d: ArrayLike
@@ -356,8 +447,12 @@ class AttitudeLoop:
         if self._er_prev is not None and dt > 0.0:
             raw = (e_r - self._er_prev) / dt
             a = 1.0 - np.exp(-2.0 * np.pi * self.cutoff_hz * dt)
-            self._der = self._der + a * (raw - self._der)
+            der = self._der + a * (raw - self._der)
+            if self._er_unset is not None:  # rows without memory keep their (zero) derivative
+                der[self._er_unset] = self._der[self._er_unset]
+            self._der = der
         self._er_prev = e_r
+        self._er_unset = None
         alpha = self.k3 * e_r + self.k5 * self._der - D_hat
         # Torque (35) or the exact inverse map; clamp; remember what was commanded.
         if self.torque_map == "paper":

@@ -11,13 +11,21 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from groundstation.core.control import kernels
 from groundstation.core.control.attitude import cross3
 from groundstation.core.control.gains import CascadeGains, PaperGains
 from groundstation.core.control.paper import PaperController
 from groundstation.core.control.thrust_direction import thrust_direction
-from groundstation.core.control.types import Array, AttitudeCommand, NavState, Reference
+from groundstation.core.control.types import (
+    Array,
+    AttitudeCommand,
+    NavState,
+    Reference,
+    Rows,
+    row_index,
+)
 from groundstation.core.frames import GRAVITY, euler_rate_matrix, wrap_angle
 from groundstation.core.vehicle import TeamParams
 
@@ -41,6 +49,10 @@ class CascadeController:
     Both loops run compiled kernels (:mod:`groundstation.core.control.kernels`) that update the
     integrators in place; ``_fast = False`` selects the numpy reference implementations
     (``force_step_reference``, ``attitude_step_reference``). Returned arrays are fresh.
+
+    The rate D term has no memory after a :meth:`reset` (``_rate_err_prev`` None): its first run
+    is D-free. After a per-row reset, ``_rate_err_unset`` lists the rows without memory until
+    the next attitude run.
     """
 
     name = "cascade"
@@ -59,14 +71,31 @@ class CascadeController:
         self._vi = np.zeros((n, 3))
         self._ri = np.zeros((n, 3))
         self._rate_err_prev: Array | None = None
+        self._rate_err_unset: Rows | None = None
         self._tables: tuple[Array, Array] = (np.zeros((4, 3)), np.zeros((4, 3)))
         self._tables_of: CascadeGains | None = None
 
-    def reset(self, nav: NavState) -> None:
+    def reset(self, nav: NavState, *, rows: ArrayLike | None = None) -> None:
+        """Zero the integrators and forget the rate-error memory.
+
+        ``rows`` (indices or a boolean (n,) mask): only those drones, as a fresh reset would (their
+        next attitude run is D-free); in place, the other drones' state untouched.
+        """
         n = self.team.n
+        if rows is not None:
+            idx = row_index(rows, n)
+            self._vi[idx] = 0.0
+            self._ri[idx] = 0.0
+            if self._rate_err_prev is not None:
+                # Unset rows (_rate_err_unset); the value is e_ω at zero attitude error.
+                self._rate_err_prev[idx] = -np.asarray(nav.omega, dtype=float)[idx]
+                old = self._rate_err_unset
+                self._rate_err_unset = np.unique(idx if old is None else np.concatenate([old, idx]))
+            return
         self._vi = np.zeros((n, 3))
         self._ri = np.zeros((n, 3))
         self._rate_err_prev = None
+        self._rate_err_unset = None
 
     def _gain_table(self) -> tuple[Array, Array]:
         """(4, 3) gain tables of the two loops for the kernels, rebuilt if ``gains`` changes."""
@@ -138,14 +167,22 @@ class CascadeController:
                 have_prev = prev is not None
                 if not have_prev:
                     prev = np.empty_like(self._ri)
+                unset = self._rate_err_unset if have_prev else None
                 out = np.empty_like(self._ri)
-                ok = kernels.cascade_attitude_step(
-                    dt, eta, w, eta_d, self._J, self.team.tau_max,
-                    self._gain_table()[1], float(self.rate_i_limit), self._ri, have_prev, prev,
-                    out,
-                )  # fmt: skip
+                gains, limit = self._gain_table()[1], float(self.rate_i_limit)
+                args = (dt, eta, w, eta_d, self._J, self.team.tau_max, gains, limit)
+                ok = True
+                if unset is not None:
+                    # Rows without memory: the same kernel without memory, on copies.
+                    alt = (self._ri.copy(), np.empty_like(prev), np.empty_like(out))
+                    ok = kernels.cascade_attitude_step(*args, alt[0], False, alt[1], alt[2])
+                ok = ok and kernels.cascade_attitude_step(*args, self._ri, have_prev, prev, out)
                 if ok:
+                    if unset is not None:
+                        for a, b in zip((self._ri, prev, out), alt, strict=True):
+                            a[unset] = b[unset]
                     self._rate_err_prev = prev
+                    self._rate_err_unset = None
                     return out
         return self.attitude_step_reference(dt, nav, cmd)
 
@@ -160,7 +197,10 @@ class CascadeController:
             d = np.zeros_like(e_w)
         else:
             d = (e_w - self._rate_err_prev) / dt
+            if self._rate_err_unset is not None:
+                d[self._rate_err_unset] = 0.0
         self._rate_err_prev = e_w
+        self._rate_err_unset = None
         alpha = np.asarray(g.rate_p) * e_w + self._ri + np.asarray(g.rate_d) * d
         w = nav.omega
         tau = self._J * alpha + cross3(w, self._J * w)

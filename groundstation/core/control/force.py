@@ -12,6 +12,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from groundstation.core.control.types import row_index
 from groundstation.core.frames import GRAVITY
 
 Array = NDArray[np.float64]
@@ -56,8 +57,13 @@ class MotorLag:
         self.tau = np.asarray(tau, dtype=float)
         self.y = np.zeros(shape)
 
-    def reset(self, y0: ArrayLike) -> None:
-        self.y = np.array(y0, dtype=float, copy=True).reshape(self.y.shape)
+    def reset(self, y0: ArrayLike, *, rows: ArrayLike | None = None) -> None:
+        """Output y = ``y0`` (shaped as y); with ``rows`` only those rows, in place."""
+        if rows is None:
+            self.y = np.array(y0, dtype=float, copy=True).reshape(self.y.shape)
+            return
+        idx = row_index(rows, self.y.shape[0])
+        self.y[idx] = np.asarray(y0, dtype=float).reshape(self.y.shape)[idx]
 
     def advance(self, dt: float, u: ArrayLike) -> Array:
         """Advance over dt with the command u held; return the *mean* output over the interval."""
@@ -130,13 +136,33 @@ class ForceObserver:
         thrust_axis: ArrayLike,
         D0: ArrayLike | None = None,
         thrust: ArrayLike | None = None,
+        *,
+        rows: ArrayLike | None = None,
     ) -> None:
         """Start at D̂ = D0 (default −m g e3), velocity ``vel`` (n, 3), thrust axis R e3 (n, 3).
 
         ``thrust`` (n,) is the thrust acting now (default m g, i.e. hover), which also seeds the
         motor-lag model.
+
+        ``rows`` (indices or a boolean (n,) mask): reset only those drones, from the same rows
+        of the (n, ...) arguments, in place; the other drones' state is untouched. An observer
+        that was never reset stays unprimed (its first :meth:`update` still resets every drone).
         """
         n = self.n
+        if rows is not None:
+            idx = row_index(rows, n)
+            if D0 is None:
+                self.D_hat[idx] = 0.0
+                self.D_hat[idx, 2] = -self.mass[idx] * GRAVITY
+            else:
+                self.D_hat[idx] = np.broadcast_to(np.asarray(D0, dtype=float), (n, 3))[idx]
+            f0 = self.mass * GRAVITY if thrust is None else np.asarray(thrust, dtype=float)
+            f0 = np.broadcast_to(f0, (n,))
+            self._f_cmd[idx] = f0[idx]
+            self._motor.reset(f0, rows=idx)
+            self._v_prev[idx] = np.asarray(vel, dtype=float).reshape(n, 3)[idx]
+            self._b_prev[idx] = np.asarray(thrust_axis, dtype=float).reshape(n, 3)[idx]
+            return
         if D0 is None:
             self.D_hat = np.zeros((n, 3))
             self.D_hat[:, 2] = -self.mass * GRAVITY

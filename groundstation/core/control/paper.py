@@ -6,13 +6,20 @@ controller acts first, then the observer takes the command just issued (section 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from groundstation.core.control import kernels
 from groundstation.core.control.attitude import _NONE1, _NONE2, AttitudeLoop
 from groundstation.core.control.force import ForceObserver, force_control
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.control.thrust_direction import thrust_direction
-from groundstation.core.control.types import Array, AttitudeCommand, NavState, Reference
+from groundstation.core.control.types import (
+    Array,
+    AttitudeCommand,
+    NavState,
+    Reference,
+    row_index,
+)
 from groundstation.core.frames import GRAVITY, euler_to_rot
 from groundstation.core.vehicle import TeamParams
 
@@ -93,15 +100,31 @@ class PaperController:
         nav: NavState,
         force_disturbance: Array | None = None,
         thrust: Array | None = None,
+        *,
+        rows: ArrayLike | None = None,
     ) -> None:
         """Forget all state and start from ``nav``.
 
         D̂ starts at ``force_disturbance`` (default −m g e3, the own weight: right in flight,
         wrong while the floor carries the drone — reset at take-off, see ForceObserver); the
         motor-lag models start at ``thrust`` (default m g) and zero torque.
+
+        ``rows`` (indices or a boolean (n,) mask): reset only those drones, from the same rows
+        of ``nav`` and the (n, ...) arguments, as a fresh reset would; the state arrays are
+        updated in place and the other drones' state is untouched.
         """
         b = euler_to_rot(nav.euler)[..., :, 2]
         D0 = self._weight if force_disturbance is None else force_disturbance
+        if rows is not None:
+            idx = row_index(rows, self.team.n)
+            fo = self.force_observer
+            if fo is not None:
+                fo.reset(nav.vel, b, D0=D0, thrust=thrust, rows=idx)
+                self._D_hat[idx] = fo.D_hat[idx]  # (_D_hat may be fo.D_hat itself)
+            else:
+                self._D_hat[idx] = self._weight[idx]
+            self.attitude.reset(nav.euler, nav.omega, rows=idx)
+            return
         if self.force_observer is not None:
             self.force_observer.reset(nav.vel, b, D0=D0, thrust=thrust)
             self._D_hat = self.force_observer.D_hat.copy()

@@ -11,9 +11,27 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+Rows = NDArray[np.intp]
+"""Indices of drones (rows of the (n, ...) arrays)."""
+
+
+def row_index(rows: ArrayLike, n: int) -> Rows:
+    """``rows`` (indices, or a boolean mask of shape (n,)) as an index array into n drones."""
+    r = np.asarray(rows)
+    if r.dtype == np.bool_:
+        if r.shape != (n,):
+            raise ValueError(f"a row mask must have shape ({n},), got {r.shape}")
+        return np.flatnonzero(r)
+    if r.size == 0:
+        return np.zeros(0, dtype=np.intp)
+    if r.ndim != 1 or not np.issubdtype(r.dtype, np.integer):
+        raise ValueError(f"rows must be a 1-D integer index array or a boolean mask, got {r!r}")
+    if r.min() < -n or r.max() >= n:
+        raise IndexError(f"rows {r.tolist()} out of range for {n} drones")
+    return np.where(r < 0, r + n, r).astype(np.intp)
 
 
 @dataclass
@@ -78,8 +96,13 @@ class TeamController(Protocol):
     force_rate_hz: float
     attitude_rate_hz: float
 
-    def reset(self, nav: NavState) -> None:
-        """Forget all internal state (observers, integrators, filters) and start from ``nav``."""
+    def reset(self, nav: NavState, *, rows: ArrayLike | None = None) -> None:
+        """Forget all internal state (observers, integrators, filters) and start from ``nav``.
+
+        With ``rows`` (indices or a boolean mask over the n drones) only those drones are reset,
+        as a fresh controller would be from ``nav``; the other drones' state is left untouched.
+        State arrays are then updated in place (their identity is kept).
+        """
 
     def force_step(self, dt: float, nav: NavState, ref: Reference) -> AttitudeCommand:
         """Run the force loop once; ``dt`` is the time since its previous run."""
