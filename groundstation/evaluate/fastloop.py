@@ -23,7 +23,7 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from groundstation.core.control import kernels as CK  # noqa: N812
 from groundstation.core.control.baselines import CascadeController
@@ -54,54 +54,77 @@ def _k2(K, KL, i):
     return K[o : o + KL[i, 1] * KL[i, 2]].reshape((KL[i, 1], KL[i, 2]))
 
 
+@njit(cache=True, inline="always")
+def _rows(a, N, d0, d1):
+    """Rows d0:d1 of a per-drone (N, ...) array; a shared (1, ...) or empty array as it is."""
+    return a[d0:d1] if a.shape[0] == N and N > 1 else a[0 : a.shape[0]]
+
+
 @njit(cache=True, nogil=True)
-def _tick(
-    do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
-    rp, rv, ra, fdt, adt, E, have_prev, steps,
+def _fs(
+    d0, d1, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head,
+    t_new, rp, rv, ra, fdt, adt, E, have_prev, steps,
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
     tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
 ):  # fmt: skip
-    """One loop tick: [IMU/AHRS + prediction], [mocap correction], nav read-out, [force loop],
-    [attitude loop].
-
-    ``sc`` = (gyro noise, accel noise, gyro walk, accel walk, AHRS noise, qa, qb, mocap r², gate,
-    yaw gain); the mocap sample (``mz`` positions, ``myaw``, ``mvalid``, taken at ``mt``) is fused
-    as NavEstimator.update (:func:`_update_mocap_kernel`); ``csc`` =
-    (thrust-direction limit, tilt, vel_i limit, rate_i limit). Disarmed (``armed`` False), the
-    force loop commands zero thrust at the estimated attitude and the attitude loop zero torque
-    (the runner's behaviour after the plan). Then ``steps`` physics steps with the commands held
-    (World.step's kernel on the world's flat buffers F, IB, C, L). The constants and this flight
-    computer's own buffers come as blocks of the flat array K (row i of KL = offset, rows, cols;
-    cols 0: 1-D), the world's state X and commands from its flat buffers: every argument costs
-    the call ~0.15 µs of conversion, the arrays' views nothing. Returns the
-    steps done (fewer when the wind's noise block ran out), or −1 when a kernel rejected its
-    inputs.
-    """
+    """The flight software of drones d0:d1 for one loop tick (see :func:`_tick`): every
+    per-drone array is sliced to those rows, so disjoint row ranges may run in parallel. (The
+    estimator's prediction also stores the tick's time in the shared ring-buffer slot: every
+    range writes the same value.) Returns False when a kernel rejected its inputs."""
     # views: the world's state and commands (its flat buffers), the K blocks
-    X = PK._v2(F, L, 0)
-    wcmd = PK._v2(F, L, 4)
+    N = PK._v2(F, L, PK.L_X).shape[0]
+    X = PK._v2(F, L, PK.L_X)[d0:d1]
     sc = _k1(K, KL, K_SC)
-    npos = _k2(K, KL, K_NPOS)
-    nvel = _k2(K, KL, K_NVEL)
-    FP = _k2(K, KL, K_FP)
-    PA = _k2(K, KL, K_PA)
-    k3 = _k2(K, KL, K_K3)
-    k4 = _k2(K, KL, K_K4)
-    k5 = _k2(K, KL, K_K5)
-    er_prev = rerr = _k2(K, KL, K_PREV)
-    cmass = _k1(K, KL, K_CMASS)
-    cfmax = _k1(K, KL, K_CFMAX)
+    npos = _k2(K, KL, K_NPOS)[d0:d1]
+    nvel = _k2(K, KL, K_NVEL)[d0:d1]
+    FP = _rows(_k2(K, KL, K_FP), N, d0, d1)
+    PA = _rows(_k2(K, KL, K_PA), N, d0, d1)
+    k3 = _rows(_k2(K, KL, K_K3), N, d0, d1)
+    k4 = _rows(_k2(K, KL, K_K4), N, d0, d1)
+    k5 = _rows(_k2(K, KL, K_K5), N, d0, d1)
+    er_prev = rerr = _k2(K, KL, K_PREV)[d0:d1]
+    cmass = _rows(_k1(K, KL, K_CMASS), N, d0, d1)
+    cfmax = _rows(_k1(K, KL, K_CFMAX), N, d0, d1)
     cgf = _k2(K, KL, K_CGF)
     cga = _k2(K, KL, K_CGA)
-    cJ = _k2(K, KL, K_CJ)
-    ctmax = _k2(K, KL, K_CTMAX)
+    cJ = _rows(_k2(K, KL, K_CJ), N, d0, d1)
+    ctmax = _rows(_k2(K, KL, K_CTMAX), N, d0, d1)
     csc = _k1(K, KL, K_CSC)
-    out_f = _k1(K, KL, K_OUTF)
-    out_eta = _k2(K, KL, K_OUTETA)
-    out_tau = _k2(K, KL, K_OUTTAU)
-    n = X.shape[0]
+    out_f = _k1(K, KL, K_OUTF)[d0:d1]
+    out_eta = _k2(K, KL, K_OUTETA)[d0:d1]
+    out_tau = _k2(K, KL, K_OUTTAU)[d0:d1]
+    n = d1 - d0
+    # this range's rows of the per-drone inputs and states (empty arrays stay empty)
+    r = r[15 * d0 : 15 * d1]
+    rp, rv, ra, ryaw = rp[d0:d1], rv[d0:d1], ra[d0:d1], ryaw[d0:d1]
+    gb, ab, off = gb[d0:d1], ab[d0:d1], off[d0:d1]
+    x, P, yaw, acc, euler, omega = (
+        x[d0:d1],
+        P[d0:d1],
+        yaw[d0:d1],
+        acc[d0:d1],
+        euler[d0:d1],
+        omega[d0:d1],
+    )
+    bx, bP, byaw = bx[:, d0:d1], bP[:, d0:d1], byaw[:, d0:d1]
+    motor_y, f_cmd, v_prev = (
+        _rows(motor_y, N, d0, d1),
+        _rows(f_cmd, N, d0, d1),
+        _rows(v_prev, N, d0, d1),
+    )
+    b_prev, D_hat = _rows(b_prev, N, d0, d1), D_hat[d0:d1]
+    obs_x, obs_y, amotor_y = (
+        _rows(obs_x, N, d0, d1),
+        _rows(obs_y, N, d0, d1),
+        _rows(amotor_y, N, d0, d1),
+    )
+    tau_cmd, der = _rows(tau_cmd, N, d0, d1), _rows(der, N, d0, d1)
+    prev_eta, prev_omega = _rows(prev_eta, N, d0, d1), _rows(prev_omega, N, d0, d1)
+    trig, vi, ri = _rows(trig, N, d0, d1), _rows(vi, N, d0, d1), _rows(ri, N, d0, d1)
+    if do_mocap:
+        mz, myaw, mvalid = mz[d0:d1], myaw[d0:d1], mvalid[d0:d1]
     if do_predict:
         gyro = np.empty((n, 3))
         accel = np.empty((n, 3))
@@ -132,14 +155,14 @@ def _tick(
                 b_prev, D_hat, out_f, out_eta,
             )  # fmt: skip
             if not ok:
-                return -1
+                return False
         else:
             ok = CK.cascade_force_step(
                 fdt, cmass, npos, nvel, acc, rp, rv, ra, ryaw, cfmax, csc[0], csc[1], cgf,
                 csc[2], vi, out_f, out_eta,
             )  # fmt: skip
             if not ok:
-                return -1
+                return False
     if do_att:
         if not armed:
             out_tau[:] = 0.0
@@ -150,20 +173,134 @@ def _tick(
                 out_tau,
             )  # fmt: skip
             if not ok:
-                return -1
+                return False
         else:
             ok = CK.cascade_attitude_step(
                 adt, euler, omega, out_eta, cJ, ctmax, cga, csc[3], ri, have_prev, rerr, out_tau
             )
             if not ok:
-                return -1
+                return False
+    if steps > 0:
+        wcmd = PK._v2(F, L, PK.L_CMD)
+        for i in range(n):
+            wcmd[d0 + i, 0] = out_f[i]
+            for k in range(3):
+                wcmd[d0 + i, 1 + k] = out_tau[i, k]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _tick(
+    do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
+    rp, rv, ra, fdt, adt, E, have_prev, steps,
+    # static from here on (the modules' state arrays; constants and own buffers in K)
+    ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
+    motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+):  # fmt: skip
+    """One loop tick: [IMU/AHRS + prediction], [mocap correction], nav read-out, [force loop],
+    [attitude loop] (:func:`_fs` on every drone).
+
+    ``sc`` = (gyro noise, accel noise, gyro walk, accel walk, AHRS noise, qa, qb, mocap r², gate,
+    yaw gain); the mocap sample (``mz`` positions, ``myaw``, ``mvalid``, taken at ``mt``) is fused
+    as NavEstimator.update (:func:`_update_mocap_kernel`); ``csc`` =
+    (thrust-direction limit, tilt, vel_i limit, rate_i limit). Disarmed (``armed`` False), the
+    force loop commands zero thrust at the estimated attitude and the attitude loop zero torque
+    (the runner's behaviour after the plan). Then ``steps`` physics steps with the commands held
+    (World.step's kernel on the world's flat buffers F, IB, C, L). The constants and this flight
+    computer's own buffers come as blocks of the flat array K (row i of KL = offset, rows, cols;
+    cols 0: 1-D), the world's state X and commands from its flat buffers: every argument costs
+    the call ~0.15 µs of conversion, the arrays' views nothing. Returns the
+    steps done (fewer when the wind's noise block ran out), or −1 when a kernel rejected its
+    inputs.
+    """
+    n = PK._v2(F, L, PK.L_X).shape[0]
+    ok = _fs(
+        0, n, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt,
+        head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb, ab, off, x, P,
+        yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd, v_prev, b_prev, D_hat,
+        cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd, der, prev_eta, prev_omega,
+        trig, vi, ri, F, IB, C, L,
+    )  # fmt: skip
+    if not ok:
+        return -1
     if steps <= 0:
         return 0
-    for i in range(n):
-        wcmd[i, 0] = out_f[i]
-        for k in range(3):
-            wcmd[i, 1 + k] = out_tau[i, k]
     return PK.run_packed(F, IB, C, L, steps)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _tick_parallel(
+    do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
+    rp, rv, ra, fdt, adt, E, have_prev, steps,
+    ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
+    motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+):  # fmt: skip
+    """:func:`_tick` with the world's islands (its teams) split into nstate[3] contiguous
+    ranges, each range's flight software and physics steps on one of numba's threads, in one
+    parallel region: the same result bit for bit as :func:`_tick` whatever the number of
+    ranges (the wind's shared part runs before, the events are merged after, as in
+    :func:`groundstation.core.physics._kernel.run_steps_parallel`)."""
+    X = PK._v2(F, L, PK.L_X)
+    isl = PK._v2(IB, L, PK.L_ISL)
+    nstate = PK._v1(IB, L, PK.L_NSTATE)
+    S = PK._v1(F, L, PK.L_S)
+    gust = PK._v2(F, L, PK.L_GUST)
+    noise = PK._v2(F, L, PK.L_NOISE)
+    gp = PK._v1(F, L, PK.L_GP)
+    ev_fc, ev_ic, ev_nc = (
+        PK._v2(F, L, PK.L_EV_FC),
+        PK._v2(IB, L, PK.L_EV_IC),
+        PK._v2(IB, L, PK.L_EV_NC),
+    )
+    if do_predict:
+        bt[head] = t_new  # as every range's prediction will
+    period = nstate[2]
+    nsteps = 0
+    row0 = cnt0 = 0
+    bseq = np.zeros((1, 1))
+    if steps > 0:
+        nsteps, row0, cnt0, bseq = PK._wind_prepass(
+            noise, nstate, PK._v1(F, L, PK.L_BU), PK._v2(F, L, PK.L_BP),
+            PK._v1(F, L, PK.L_BSPEED), gp, gust.shape[0] * 3, steps,
+        )  # fmt: skip
+    Cn = isl.shape[0]
+    T = max(1, min(nstate[3], Cn))
+    fail = np.zeros(T, dtype=np.bool_)
+    for k in prange(T):
+        c0 = k * Cn // T
+        c1 = (k + 1) * Cn // T
+        d0 = isl[c0, 0]
+        d1 = isl[c1 - 1, 1]
+        if d1 > d0:
+            ok = _fs(
+                d0, d1, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r,
+                sq, pdt, head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb,
+                ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd,
+                v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd,
+                der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+            )  # fmt: skip
+            fail[k] = not ok
+        if nsteps > 0 and not fail[k]:
+            PK._island_steps(
+                X, PK._v2(F, L, PK.L_P), PK._v1(IB, L, PK.L_POF), PK._v2(F, L, PK.L_Y),
+                PK._v2(F, L, PK.L_Q), PK._v2(F, L, PK.L_CMD), S, PK._v2(F, L, PK.L_BOX_LO),
+                PK._v2(F, L, PK.L_BOX_HI), PK._v1(F, L, PK.L_WC), gust, PK._v2(F, L, PK.L_B),
+                bseq, gp, noise, row0, cnt0, period, PK._v2(IB, L, PK.L_PAIRS),
+                PK._v1(F, L, PK.L_TENSION), PK._v1(C, L, PK.L_TAUT),
+                PK._v1(F, L, PK.L_SLACK_SINCE), PK._v2(F, L, PK.L_DFORCE),
+                PK._v2(F, L, PK.L_WIND_OUT), PK._v2(C, L, PK.L_COLL), PK._v1(C, L, PK.L_PAIR_COLL),
+                ev_fc, ev_ic, ev_nc, isl, c0, c1, nsteps,
+            )  # fmt: skip
+    if fail.any():
+        return -1
+    if steps <= 0:
+        return 0
+    return PK._finish(
+        S, nsteps, isl, ev_fc, ev_ic, ev_nc, PK._v2(F, L, PK.L_EV_F), PK._v2(IB, L, PK.L_EV_I),
+        PK._v1(IB, L, PK.L_EV_N),
+    )  # fmt: skip
 
 
 _Z1 = np.zeros(0)
@@ -287,6 +424,8 @@ class FlightComputer:
             tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, w._F, w._I, w._C, w._L,
         )  # fmt: skip
         self._yaw_slot = 16
+        # a world that steps its teams in parallel runs their flight software in parallel too
+        self._kernel = _tick_parallel if w.parallel else _tick
 
     def _pack(self, *arrays: np.ndarray) -> None:
         """Copy the K_* blocks (constants and this object's own buffers) into one flat array K
@@ -406,7 +545,7 @@ class FlightComputer:
             mz, myaw, mvalid, mt = _Z2, _Z1, _ZB, 0.0
         else:
             mz, myaw, mvalid, mt = mc.drone_pos, mc.yaw, mc.drone_valid, float(mc.t)
-        rc = _tick(
+        rc = self._kernel(
             do_predict, mc is not None, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt,
             head, t_new, ref.pos, ref.vel, ref.acc, fdt, adt, self._eso(adt) if do_att else _ZE,
             self._have_prev, steps,

@@ -69,6 +69,10 @@ class RunConfig:
     teams: int = 1
     """Fly this many copies of the team in one vectorised world (batched evaluation). Teams never
     interact; each has its own wind gusts and sensor noise. Metrics and the log are team 0's."""
+    parallel: bool | None = None
+    """Step the teams of a batched world on numba's threads (flight software and physics, one
+    parallel region per tick); None: when the world has >= 2 teams and >= 32 drones (see
+    :class:`~groundstation.core.physics.world.World`). Same results bit for bit either way."""
     fast: bool = True
     """Run each loop tick's flight software as one compiled call
     (:class:`groundstation.evaluate.fastloop.FlightComputer`); False runs the modular reference
@@ -104,7 +108,9 @@ def run_mission(
     controller = make_controller(
         cfg.controller, team, mission.paper_gains(), mission.cascade_gains()
     )
-    world = World(team, mission.environment(), mission.wind(), dt=cfg.dt, seed=cfg.seed)
+    world = World(
+        team, mission.environment(), mission.wind(), dt=cfg.dt, seed=cfg.seed, parallel=cfg.parallel
+    )
     ref0 = _tile(plan.sample(0.0), B)
     payload0 = np.tile(np.array(plan.payload_start, dtype=float).reshape(1, 3), (B, 1))
     payload0[:, 2] = world.env.floor_z + team.payload_radius
@@ -240,7 +246,14 @@ def run_mission(
         payload_min_clearance=None if math.isinf(min_payload_clr) else float(min_payload_clr),
         mission=mission_name,
     )
-    extra = {"teams": B, "drones": n, "collisions_all_teams": len(world.collisions)}
+    extra = {
+        "teams": B,
+        "drones": n,
+        "parallel": world.parallel,
+        "collisions_all_teams": len(world.collisions),
+        # every team's final state (drones, payloads, cable tensions), for comparisons
+        "final_state": np.concatenate([world._X.ravel(), world._Y.ravel(), world.tension]),
+    }
     return RunResult(metrics=metrics, log=log, plan=plan, window=window, extra=extra)
 
 

@@ -30,7 +30,10 @@ def _assert_same(fast, ref) -> None:
     for m in (mf, mr):
         m.pop("wall_seconds", None)
     assert _close(mf, mr), (mf, mr)
-    assert fast.extra == ref.extra
+    ef, er = dict(fast.extra), dict(ref.extra)
+    np.testing.assert_allclose(ef.pop("final_state"), er.pop("final_state"), rtol=0, atol=1e-9)
+    ef.pop("parallel"), er.pop("parallel")
+    assert ef == er
 
 
 def _close(a, b) -> bool:
@@ -81,3 +84,22 @@ def test_fast_loop_is_used_for_every_controller() -> None:
         ctl.reset(nav.update(0.0))
         assert supports(ctl, nav), name
     assert not supports(ctl, TeamNavigation(world, mission, perfect=True))
+
+
+@pytest.mark.parametrize("controller", ["paper", "cascade"])
+def test_parallel_batched_run_equals_serial_bit_for_bit(controller: str) -> None:
+    """12 teams: every team's flight software and physics on numba's threads, against the same
+    run on one thread (the final state of every team, and team 0's log)."""
+    mission = load_mission(EXP1)
+    runs = [
+        run_mission(
+            mission,
+            RunConfig(controller=controller, teams=12, seed=1, stop_after_s=14.0, parallel=par),
+        )
+        for par in (True, False)
+    ]
+    assert runs[0].extra["parallel"] and not runs[1].extra["parallel"]
+    final = [r.extra["final_state"] for r in runs]
+    assert np.abs(final[0]).max() > 0.5
+    np.testing.assert_array_equal(final[0], final[1])
+    _assert_same(*runs)
