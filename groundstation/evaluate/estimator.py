@@ -62,9 +62,14 @@ class TeamNavigation:
         self.sensors = SensorSuite(world, mission.sensor_config(), seed=base)
         self._estimator: Any = None
         if not perfect:
-            from groundstation.core.estimation import NavEstimator
+            from groundstation.core.estimation import NavEstimator, NavEstimatorConfig
 
-            self._estimator = NavEstimator(n)
+            # The latency buffer spans the mocap latency with 20 ms to spare even at one
+            # prediction per physics step: the fix always finds its slot, and a batched world's
+            # buffers stay small enough for the caches (128 slots of 900 drones are 33 MB).
+            latency = float(self.sensors.mocap.config.latency)
+            slots = int(np.ceil((latency + 0.02) / world.dt)) + 4
+            self._estimator = NavEstimator(n, NavEstimatorConfig(buffer=slots))
             self._estimator.reset(world.drone_pos, yaw=world.drone_euler[:, 2])
         self._gyro = np.empty((n, 3))
         self._accel = np.empty((n, 3))
@@ -107,11 +112,7 @@ class TeamNavigation:
         last = su._last_t
         dts = w.dt if last is None else ts - last
         su._last_t = ts
-        if su._row >= su._block.shape[0]:
-            su._block = su.imu.rng.standard_normal((64, 15 * w.n))
-            su._row = 0
-        r = su._block[su._row]
-        su._row += 1
+        r = su.next_normals()
         # --- NavEstimator.predict (same bookkeeping) ---
         head = est._head = (est._head + 1) % nbuf
         t_new = est.t = est.t + dt

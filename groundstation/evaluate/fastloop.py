@@ -25,11 +25,13 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from groundstation.core import noise
 from groundstation.core.control import kernels as CK  # noqa: N812
 from groundstation.core.control.baselines import CascadeController
 from groundstation.core.control.paper import PaperController
 from groundstation.core.control.types import NavState
 from groundstation.core.estimation import _predict_kernel, _update_mocap_kernel
+from groundstation.core.noise import fill_normals
 from groundstation.core.physics import _kernel as PK  # noqa: N812
 from groundstation.core.physics.sensors import _imu_ahrs_kernel
 from groundstation.evaluate.estimator import TeamNavigation, _imu_predict
@@ -67,7 +69,7 @@ def _fs(
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
-    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
 ):  # fmt: skip
     """The flight software of drones d0:d1 for one loop tick (see :func:`_tick`): every
     per-drone array is sliced to those rows, so disjoint row ranges may run in parallel. (The
@@ -97,6 +99,8 @@ def _fs(
     out_tau = _k2(K, KL, K_OUTTAU)[d0:d1]
     n = d1 - d0
     # this range's rows of the per-drone inputs and states (empty arrays stay empty)
+    if do_predict:  # this range's IMU/AHRS deviates, from each drone's own stream
+        fill_normals(gst, r, d0, d1, 15, zkn, zwn, zfn)
     r = r[15 * d0 : 15 * d1]
     rp, rv, ra, ryaw = rp[d0:d1], rv[d0:d1], ra[d0:d1], ryaw[d0:d1]
     gb, ab, off = gb[d0:d1], ab[d0:d1], off[d0:d1]
@@ -196,7 +200,7 @@ def _tick(
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
-    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
 ):  # fmt: skip
     """One loop tick: [IMU/AHRS + prediction], [mocap correction], nav read-out, [force loop],
     [attitude loop] (:func:`_fs` on every drone).
@@ -220,7 +224,7 @@ def _tick(
         head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb, ab, off, x, P,
         yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd, v_prev, b_prev, D_hat,
         cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd, der, prev_eta, prev_omega,
-        trig, vi, ri, F, IB, C, L,
+        trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
     )  # fmt: skip
     if not ok:
         return -1
@@ -235,7 +239,7 @@ def _tick_parallel(
     rp, rv, ra, fdt, adt, E, have_prev, steps,
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
-    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
 ):  # fmt: skip
     """:func:`_tick` with the world's islands (its teams) split into nstate[3] contiguous
     ranges, each range's flight software and physics steps on one of numba's threads, in one
@@ -279,7 +283,7 @@ def _tick_parallel(
                 sq, pdt, head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb,
                 ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd,
                 v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd,
-                der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L,
+                der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
             )  # fmt: skip
             fail[k] = not ok
         if nsteps > 0 and not fail[k]:
@@ -422,6 +426,7 @@ class FlightComputer:
             est.x, est.P, est.yaw, est.acc, est.euler, est.omega, est._bt, est._bx, est._bP,
             est._byaw, None, *self._fo, cutoff, exact, observer, obs_x, obs_y, amotor_y,
             tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, w._F, w._I, w._C, w._L,
+            su.noise_state, noise.KN, noise.WN, noise.FN,
         )  # fmt: skip
         self._yaw_slot = 16
         # a world that steps its teams in parallel runs their flight software in parallel too
@@ -506,11 +511,7 @@ class FlightComputer:
         last = su._last_t
         dts = w.dt if last is None else ts - last
         su._last_t = ts
-        if su._row >= su._block.shape[0]:
-            su._block = su.imu.rng.standard_normal((64, 15 * w.n))
-            su._row = 0
-        r = su._block[su._row]
-        su._row += 1
+        r = su.normals  # filled inside the kernel (or below, for an unusual mocap sample)
         sq = math.sqrt(max(dts, 0.0))
         # --- NavEstimator.predict's bookkeeping ---
         pdt = max(t - est.t, 0.0)
@@ -528,6 +529,7 @@ class FlightComputer:
             mc = mo.update(ts, X[:, 0:3], X[:, 6:10], w._Y[:, 0:3])
             if mc is not None and not self._standard(mc):
                 # an unusual sample: the prediction (fused navigation kernel), then est.update
+                r = su.next_normals()
                 _imu_predict(
                     X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], su.imu.gyro_bias,
                     su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,

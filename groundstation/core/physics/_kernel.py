@@ -33,7 +33,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np
 from numba import njit, prange
 
-from groundstation.core.physics.wind import blower_profile
+from groundstation.core.physics.wind import box_profile
 
 # drone state columns
 X_POS, X_VEL, X_QUAT, X_OMEGA, X_F, X_TAU, X_ACC, X_CONTACT = 0, 3, 6, 10, 13, 14, 17, 20
@@ -65,31 +65,36 @@ NS = 11
 EV_DRONE, EV_PAYLOAD, EV_CABLE, EV_SLACK = 0, 1, 2, 3
 
 
-@njit(cache=True, inline="always")
-def _box_point(x, y, z, lo, hi):
-    qx = abs(x - 0.5 * (lo[0] + hi[0])) - 0.5 * (hi[0] - lo[0])
-    qy = abs(y - 0.5 * (lo[1] + hi[1])) - 0.5 * (hi[1] - lo[1])
-    qz = abs(z - 0.5 * (lo[2] + hi[2])) - 0.5 * (hi[2] - lo[2])
+@njit(cache=True)
+def _box_point(x, y, z, lx, ly, lz, hx, hy, hz):
+    """Signed distance from a point to the box [lx, hx] × [ly, hy] × [lz, hz] (scalars: the
+    kernel calls it per body, box and step, where array arguments would cost reference
+    counting)."""
+    qx = abs(x - 0.5 * (lx + hx)) - 0.5 * (hx - lx)
+    qy = abs(y - 0.5 * (ly + hy)) - 0.5 * (hy - ly)
+    qz = abs(z - 0.5 * (lz + hz)) - 0.5 * (hz - lz)
     out = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
     return out + min(max(qx, max(qy, qz)), 0.0)
 
 
-@njit(cache=True, inline="always")
-def _box_cylinder(x, y, z, r, half, lo, hi):
-    qx = abs(x - 0.5 * (lo[0] + hi[0])) - 0.5 * (hi[0] - lo[0])
-    qy = abs(y - 0.5 * (lo[1] + hi[1])) - 0.5 * (hi[1] - lo[1])
+@njit(cache=True)
+def _box_cylinder(x, y, z, r, half, lx, ly, lz, hx, hy, hz):
+    qx = abs(x - 0.5 * (lx + hx)) - 0.5 * (hx - lx)
+    qy = abs(y - 0.5 * (ly + hy)) - 0.5 * (hy - ly)
     dxy = math.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2) + min(max(qx, qy), 0.0) - r
-    dz = max(lo[2] - (z + half), (z - half) - hi[2])
+    dz = max(lz - (z + half), (z - half) - hz)
     out = math.sqrt(max(dxy, 0.0) ** 2 + max(dz, 0.0) ** 2)
     return out + min(max(dxy, dz), 0.0)
 
 
-@njit(cache=True, inline="always")
-def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi):
+@njit(cache=True)
+def _segment_hits_box(ax, ay, az, bx, by, bz, lx, ly, lz, hx, hy, hz):
     t0 = 0.0
     t1 = 1.0
     a = (ax, ay, az)
     d = (bx - ax, by - ay, bz - az)
+    lo = (lx, ly, lz)
+    hi = (hx, hy, hz)
     for k in range(3):
         if d[k] == 0.0:
             if a[k] < lo[k] or a[k] > hi[k]:
@@ -146,37 +151,25 @@ def _record_isl(ev_fc, ev_ic, ev_nc, c, t, kind, idx, obs, other, x, y, z, depth
 
 
 @njit(cache=True, inline="always")
-def _wind(x, y, z, wc, gust, b, B, bspeed):
-    wx = wc[0] + gust[b, 0]
-    wy = wc[1] + gust[b, 1]
-    wz = wc[2] + gust[b, 2]
-    for k in range(B.shape[0]):
-        s = bspeed[k] * blower_profile(x, y, z, B, k)
-        if s != 0.0:
-            wx += s * B[k, 6]
-            wy += s * B[k, 7]
-            wz += s * B[k, 8]
-    return wx, wy, wz
-
-
-@njit(cache=True, inline="always")
-def _floor_contact(vel, z, half, floor, mu, dt):
-    """Inelastic floor contact on a (3,) velocity (after the free update); returns (hit, v_in)."""
-    if z + vel[2] * dt >= floor + half:
-        return False, 0.0
-    v_in = -vel[2]
+def _floor_contact(vx, vy, vz, z, half, floor, mu, dt):
+    """Inelastic floor contact on a velocity (after the free update); returns (hit, v_in, vx, vy,
+    vz). (Scalars, not a (3,) array: an array argument costs numba's reference counting ~20 ns
+    per call, here per body and step.)"""
+    if z + vz * dt >= floor + half:
+        return False, 0.0, vx, vy, vz
+    v_in = -vz
     if v_in > 0.0:
-        vel[2] = 0.0
-        vt = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+        vz = 0.0
+        vt = math.sqrt(vx * vx + vy * vy)
         dv = mu * v_in
         if vt <= dv:
-            vel[0] = 0.0
-            vel[1] = 0.0
+            vx = 0.0
+            vy = 0.0
         else:
             s = 1.0 - dv / vt
-            vel[0] *= s
-            vel[1] *= s
-    return True, v_in
+            vx *= s
+            vy *= s
+    return True, v_in, vx, vy, vz
 
 
 @njit(cache=True, nogil=True)
@@ -208,7 +201,6 @@ def _island_steps(
     mu = S[S_MU]
     crash = S[S_CRASH]
     pf = np.zeros((npay, 3))
-    v = np.zeros(3)
     c_ceil = nb
     c_floor = nb + 1
     c_drone = nb + 2
@@ -232,7 +224,6 @@ def _island_steps(
                 u += 1
                 cnt = period
             cnt -= 1
-            bspeed = bseq[u]
             for j in range(p0, p1):
                 pf[j, 0] = pf[j, 1] = pf[j, 2] = 0.0
             # --- cables -------------------------------------------------------------------------
@@ -292,7 +283,17 @@ def _island_steps(
             # --- drones -------------------------------------------------------------------------
             for i in range(d0, d1):
                 m = P[i, P_M]
-                w0, w1, w2 = _wind(X[i, 0], X[i, 1], X[i, 2], wc, gust, i, B, bspeed)
+                # the wind at the drone (_wind, written out: no array arguments per body)
+                w0, w1, w2 = wc[0] + gust[i, 0], wc[1] + gust[i, 1], wc[2] + gust[i, 2]
+                for kb in range(B.shape[0]):
+                    sb = bseq[u, kb] * box_profile(
+                        X[i, 0], X[i, 1], X[i, 2], B[kb, 0], B[kb, 1], B[kb, 2], B[kb, 3],
+                        B[kb, 4], B[kb, 5], B[kb, 9],
+                    )  # fmt: skip
+                    if sb != 0.0:
+                        w0 += sb * B[kb, 6]
+                        w1 += sb * B[kb, 7]
+                        w2 += sb * B[kb, 8]
                 wind_out[i, 0] = w0
                 wind_out[i, 1] = w1
                 wind_out[i, 2] = w2
@@ -322,19 +323,17 @@ def _island_steps(
                 ux = 2.0 * (qx * qz + qw * qy)
                 uy = 2.0 * (qy * qz - qw * qx)
                 uz = 1.0 - 2.0 * (qx * qx + qy * qy)
-                for k in range(3):
-                    v[k] = X[i, 3 + k]
-                v0x, v0y, v0z = v[0], v[1], v[2]
-                v[0] += (f * ux + dforce[i, 0]) / m * dt
-                v[1] += (f * uy + dforce[i, 1]) / m * dt
-                v[2] += (f * uz + dforce[i, 2]) / m * dt
+                v0x, v0y, v0z = X[i, 3], X[i, 4], X[i, 5]
+                vx = v0x + (f * ux + dforce[i, 0]) / m * dt
+                vy = v0y + (f * uy + dforce[i, 1]) / m * dt
+                vz = v0z + (f * uz + dforce[i, 2]) / m * dt
                 half = 0.5 * P[i, P_H]
-                hit, v_in = _floor_contact(v, X[i, 2], half, floor, mu, dt)
+                hit, v_in, vx, vy, vz = _floor_contact(vx, vy, vz, X[i, 2], half, floor, mu, dt)
                 if hit:
                     # the contact force belongs to the disturbance (all but the thrust)
-                    dforce[i, 0] = m * (v[0] - v0x) / dt - f * ux
-                    dforce[i, 1] = m * (v[1] - v0y) / dt - f * uy
-                    dforce[i, 2] = m * (v[2] - v0z) / dt - f * uz
+                    dforce[i, 0] = m * (vx - v0x) / dt - f * ux
+                    dforce[i, 1] = m * (vy - v0y) / dt - f * uy
+                    dforce[i, 2] = m * (vz - v0z) / dt - f * uz
                     if coll[i, c_floor] == 0 and v_in > crash:
                         _record_isl(
                             ev_fc,
@@ -354,10 +353,13 @@ def _island_steps(
                     coll[i, c_floor] = 1
                 else:
                     coll[i, c_floor] = 0
-                for k in range(3):
-                    X[i, X_ACC + k] = (v[k] - X[i, 3 + k]) / dt
-                    X[i, 3 + k] = v[k]
-                    X[i, k] += v[k] * dt
+                X[i, X_ACC] = (vx - v0x) / dt
+                X[i, X_ACC + 1] = (vy - v0y) / dt
+                X[i, X_ACC + 2] = (vz - v0z) / dt
+                X[i, 3], X[i, 4], X[i, 5] = vx, vy, vz
+                X[i, 0] += vx * dt
+                X[i, 1] += vy * dt
+                X[i, 2] += vz * dt
                 # rotation, eq. (28)
                 Jx, Jy, Jz = P[i, P_J], P[i, P_J + 1], P[i, P_J + 2]
                 p_, q_, r_ = X[i, 10], X[i, 11], X[i, 12]
@@ -390,7 +392,17 @@ def _island_steps(
             # --- payloads -----------------------------------------------------------------------
             for j in range(p0, p1):
                 m = Q[j, Q_M]
-                w0, w1, w2 = _wind(Y[j, 0], Y[j, 1], Y[j, 2], wc, gust, n + j, B, bspeed)
+                b_ = n + j
+                w0, w1, w2 = wc[0] + gust[b_, 0], wc[1] + gust[b_, 1], wc[2] + gust[b_, 2]
+                for kb in range(B.shape[0]):
+                    sb = bseq[u, kb] * box_profile(
+                        Y[j, 0], Y[j, 1], Y[j, 2], B[kb, 0], B[kb, 1], B[kb, 2], B[kb, 3],
+                        B[kb, 4], B[kb, 5], B[kb, 9],
+                    )  # fmt: skip
+                    if sb != 0.0:
+                        w0 += sb * B[kb, 6]
+                        w1 += sb * B[kb, 7]
+                        w2 += sb * B[kb, 8]
                 wind_out[n + j, 0] = w0
                 wind_out[n + j, 1] = w1
                 wind_out[n + j, 2] = w2
@@ -398,12 +410,13 @@ def _island_steps(
                 ry = Y[j, 4] - w1
                 rz = Y[j, 5] - w2
                 kd = -0.5 * rho * Q[j, Q_CDA] * math.sqrt(rx * rx + ry * ry + rz * rz)
-                for k in range(3):
-                    v[k] = Y[j, 3 + k]
-                v[0] += (pf[j, 0] + kd * rx) / m * dt
-                v[1] += (pf[j, 1] + kd * ry) / m * dt
-                v[2] += (pf[j, 2] + kd * rz - m * g) / m * dt
-                hit, v_in = _floor_contact(v, Y[j, 2], Q[j, Q_R], floor, mu, dt)
+                v0x, v0y, v0z = Y[j, 3], Y[j, 4], Y[j, 5]
+                vx = v0x + (pf[j, 0] + kd * rx) / m * dt
+                vy = v0y + (pf[j, 1] + kd * ry) / m * dt
+                vz = v0z + (pf[j, 2] + kd * rz - m * g) / m * dt
+                hit, v_in, vx, vy, vz = _floor_contact(
+                    vx, vy, vz, Y[j, 2], Q[j, Q_R], floor, mu, dt
+                )
                 row = n + j
                 if hit:
                     if coll[row, c_floor] == 0 and v_in > crash:
@@ -425,10 +438,13 @@ def _island_steps(
                     coll[row, c_floor] = 1
                 else:
                     coll[row, c_floor] = 0
-                for k in range(3):
-                    Y[j, Y_ACC + k] = (v[k] - Y[j, 3 + k]) / dt
-                    Y[j, 3 + k] = v[k]
-                    Y[j, k] += v[k] * dt
+                Y[j, Y_ACC] = (vx - v0x) / dt
+                Y[j, Y_ACC + 1] = (vy - v0y) / dt
+                Y[j, Y_ACC + 2] = (vz - v0z) / dt
+                Y[j, 3], Y[j, 4], Y[j, 5] = vx, vy, vz
+                Y[j, 0] += vx * dt
+                Y[j, 1] += vy * dt
+                Y[j, 2] += vz * dt
                 if hit:
                     Y[j, 2] = floor + Q[j, Q_R]
                     Y[j, Y_CONTACT] = 1.0
@@ -439,7 +455,19 @@ def _island_steps(
                 half = 0.5 * P[i, P_H]
                 r = P[i, P_R]
                 for b in range(nb):
-                    dd = _box_cylinder(X[i, 0], X[i, 1], X[i, 2], r, half, box_lo[b], box_hi[b])
+                    dd = _box_cylinder(
+                        X[i, 0],
+                        X[i, 1],
+                        X[i, 2],
+                        r,
+                        half,
+                        box_lo[b, 0],
+                        box_lo[b, 1],
+                        box_lo[b, 2],
+                        box_hi[b, 0],
+                        box_hi[b, 1],
+                        box_hi[b, 2],
+                    )
                     now = 1 if dd < 0.0 else 0
                     if now and not coll[i, b]:
                         _record_isl(
@@ -460,7 +488,18 @@ def _island_steps(
                     coll[i, b] = now
                     j = pof[i]
                     hitc = _segment_hits_box(
-                        X[i, 0], X[i, 1], X[i, 2], Y[j, 0], Y[j, 1], Y[j, 2], box_lo[b], box_hi[b]
+                        X[i, 0],
+                        X[i, 1],
+                        X[i, 2],
+                        Y[j, 0],
+                        Y[j, 1],
+                        Y[j, 2],
+                        box_lo[b, 0],
+                        box_lo[b, 1],
+                        box_lo[b, 2],
+                        box_hi[b, 0],
+                        box_hi[b, 1],
+                        box_hi[b, 2],
                     )
                     row = n + npay + i
                     if hitc and not coll[row, b]:
@@ -523,7 +562,20 @@ def _island_steps(
                 r = Q[j, Q_R]
                 row = n + j
                 for b in range(nb):
-                    dd = _box_point(Y[j, 0], Y[j, 1], Y[j, 2], box_lo[b], box_hi[b]) - r
+                    dd = (
+                        _box_point(
+                            Y[j, 0],
+                            Y[j, 1],
+                            Y[j, 2],
+                            box_lo[b, 0],
+                            box_lo[b, 1],
+                            box_lo[b, 2],
+                            box_hi[b, 0],
+                            box_hi[b, 1],
+                            box_hi[b, 2],
+                        )
+                        - r
+                    )
                     now = 1 if dd < 0.0 else 0
                     if now and not coll[row, b]:
                         _record_isl(

@@ -10,7 +10,9 @@
 - :class:`Ahrs`: the autopilot's attitude estimate, modelled as truth ⊕ a constant small offset
   ⊕ white noise (the paper takes roll and pitch from the flight controller's IMU fusion).
 
-Each sensor has its own ``np.random.Generator`` spawned from one seed. All poll-driven: call
+Each sensor has its own ``np.random.Generator`` spawned from one seed; the suite's IMU/AHRS white
+noise comes from one stream per drone (:mod:`groundstation.core.noise`), so compiled kernels can
+draw it on any thread. All poll-driven: call
 ``update``/``sample`` with the world's time; nothing reads a clock.
 """
 
@@ -24,7 +26,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from groundstation.core import frames
+from groundstation.core import frames, noise
 
 Array = NDArray[np.float64]
 
@@ -343,30 +345,36 @@ class SensorSuite:
     def __init__(self, world, config: SensorConfig | None = None, seed: int = 0) -> None:
         self.world = world
         self.config = config or SensorConfig()
-        s1, s2, s3 = np.random.SeedSequence(seed).spawn(3)
+        s1, s2, s3, s4 = np.random.SeedSequence(seed).spawn(4)
         n, p = world.n, world.n_payloads
         self.mocap = Mocap(self.config.mocap, n, p, seed=int(s1.generate_state(1)[0]))
         self.imu = Imu(self.config.imu, n, seed=int(s2.generate_state(1)[0]))
         self.ahrs = Ahrs(self.config.ahrs, n, seed=int(s3.generate_state(1)[0]))
         self._last_t: float | None = None
-        self._block = np.zeros((0, 15 * n))
-        self._row = 0
+        # every drone's own stream of the IMU/AHRS white noise and bias walks (15 per poll),
+        # drawn by the compiled kernels (groundstation.core.noise)
+        self.noise_state = noise.stream_states(int(s4.generate_state(1)[0]), n)
+        self.normals = np.zeros(15 * n)
+
+    def next_normals(self) -> Array:
+        """The next 15 deviates of every drone's stream into :attr:`normals` (returned): gyro
+        walk, accel walk, gyro noise, accel noise, AHRS noise (3 each)."""
+        n = self.world.n
+        noise.fill_normals(self.noise_state, self.normals, 0, n, 15, noise.KN, noise.WN, noise.FN)
+        return self.normals
 
     def poll(self) -> SensorReadings:
         """IMU and AHRS now; the mocap sample delivered now, if any. Call every control step.
 
         The IMU and AHRS models are those of :class:`Imu` and :class:`Ahrs` (same biases and
-        offsets), evaluated by one numba kernel from pre-drawn blocks of normal deviates.
+        offsets), evaluated by one numba kernel from every drone's own noise stream
+        (:mod:`groundstation.core.noise`).
         """
         w = self.world
         t = w.t
         dt = w.dt if self._last_t is None else t - self._last_t
         self._last_t = t
-        if self._row >= self._block.shape[0]:
-            self._block = self.imu.rng.standard_normal((64, 15 * w.n))
-            self._row = 0
-        r = self._block[self._row]
-        self._row += 1
+        r = self.next_normals()
         ic, ac = self.imu.config, self.ahrs.config
         n = w.n
         gyro, accel, eta = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))

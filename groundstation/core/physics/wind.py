@@ -90,19 +90,29 @@ def _smooth(u: float) -> float:
     return u * u * (3.0 - 2.0 * u)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def blower_profile(x: float, y: float, z: float, B: np.ndarray, k: int) -> float:
     """P_k(x) of blower row k of the packed array B."""
-    e = B[k, 9]
+    return box_profile(x, y, z, B[k, 0], B[k, 1], B[k, 2], B[k, 3], B[k, 4], B[k, 5], B[k, 9])
+
+
+@njit(cache=True)
+def box_profile(
+    x: float, y: float, z: float, x0: float, y0: float, z0: float, x1: float, y1: float,
+    z1: float, e: float,
+) -> float:  # fmt: skip
+    """The smooth box profile of a blower from (x0, y0, z0) to (x1, y1, z1) with edge width e
+    (scalars: the physics kernel calls it per body and step, where an array argument would cost
+    numba's reference counting)."""
     h = 0.5 * e
-    p = _smooth((x - B[k, 0] + h) / e) * _smooth((B[k, 3] - x + h) / e)
+    p = _smooth((x - x0 + h) / e) * _smooth((x1 - x + h) / e)
     if p == 0.0:
         return 0.0
-    p *= _smooth((y - B[k, 1] + h) / e) * _smooth((B[k, 4] - y + h) / e)
+    p *= _smooth((y - y0 + h) / e) * _smooth((y1 - y + h) / e)
     if p == 0.0:
         return 0.0
     # smoothstep up across lo, down across hi, each over [face - e/2, face + e/2]
-    return p * _smooth((z - B[k, 2] + h) / e) * _smooth((B[k, 5] - z + h) / e)
+    return p * _smooth((z - z0 + h) / e) * _smooth((z1 - z + h) / e)
 
 
 def wind_at(
