@@ -10,10 +10,11 @@ figure.
 
 ``--reference`` times the modular reference loop (``RunConfig(fast=False)``) instead of the
 fast loop (one compiled flight-computer call per tick), for before/after comparisons at the same
-load.
+load. The batched run steps its teams on numba's threads (``RunConfig.parallel``, automatic for
+>= 32 drones); ``--serial`` also times it on one thread, right after, for comparison.
 
 Usage: python bench/bench_evaluate.py [--teams 100] [--batched-seconds 20] [--controller paper]
-       [--reference]
+       [--reference] [--serial] [--skip-single]
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import os
 import platform
 import time
 from pathlib import Path
+
+import numba
 
 from groundstation.evaluate.runner import RunConfig, run_mission
 from groundstation.mission import load_mission
@@ -37,6 +40,7 @@ def main() -> None:
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--skip-single", action="store_true")
     ap.add_argument("--reference", action="store_true", help="time the modular reference loop")
+    ap.add_argument("--serial", action="store_true", help="also time the batched run on 1 thread")
     args = ap.parse_args()
     fast = not args.reference
     mission = load_mission(EXP1)
@@ -45,8 +49,13 @@ def main() -> None:
         f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f}, "
         f"{'reference' if args.reference else 'fast'} loop"
     )
-    # warm-up: numba kernels compile (or load from cache) outside the timed loop
+    # warm-up: numba kernels compile (or load from cache) outside the timed loop, for one team
+    # and for a batched world (whose parallel kernels are others)
     run_mission(mission, RunConfig(controller=args.controller, stop_after_s=12.0, fast=fast))
+    run_mission(
+        mission,
+        RunConfig(controller=args.controller, teams=args.teams, stop_after_s=10.0, fast=fast),
+    )
     if not args.skip_single:
         c0 = time.process_time()
         r = run_mission(mission, RunConfig(controller=args.controller, fast=fast))
@@ -58,25 +67,29 @@ def main() -> None:
             f"{3 * m.sim_seconds / m.wall_seconds:.0f} drone-s/s; "
             f"CPU {cpu:.2f} s -> {m.sim_seconds / cpu:.1f}x"
         )
-    c0 = time.process_time()
-    r = run_mission(
-        mission,
-        RunConfig(
-            controller=args.controller,
-            teams=args.teams,
-            stop_after_s=args.batched_seconds,
-            fast=fast,
-        ),
-    )
-    cpu = time.process_time() - c0
-    m = r.metrics
-    drones = r.extra["drones"]
-    print(
-        f"batched ({args.teams} teams, {drones} drones): {m.sim_seconds:.1f} s simulated in "
-        f"{m.wall_seconds:.2f} s -> {drones * m.sim_seconds / m.wall_seconds:.0f} drone-s/s "
-        f"({m.sim_seconds / m.wall_seconds:.2f}x real time); "
-        f"CPU {cpu:.2f} s -> {drones * m.sim_seconds / cpu:.0f} drone-s/s"
-    )
+    for parallel in (None, False) if args.serial else (None,):
+        c0 = time.process_time()
+        r = run_mission(
+            mission,
+            RunConfig(
+                controller=args.controller,
+                teams=args.teams,
+                stop_after_s=args.batched_seconds,
+                fast=fast,
+                parallel=parallel,
+            ),
+        )
+        cpu = time.process_time() - c0
+        m = r.metrics
+        drones = r.extra["drones"]
+        how = f"{numba.get_num_threads()} threads" if r.extra["parallel"] else "1 thread"
+        print(
+            f"batched ({args.teams} teams, {drones} drones, {how}): {m.sim_seconds:.1f} s "
+            f"simulated in {m.wall_seconds:.2f} s -> "
+            f"{drones * m.sim_seconds / m.wall_seconds:.0f} drone-s/s "
+            f"({m.sim_seconds / m.wall_seconds:.2f}x real time); "
+            f"CPU {cpu:.2f} s -> {drones * m.sim_seconds / cpu:.0f} drone-s/s"
+        )
     print(f"load after: {os.getloadavg()[0]:.2f}")
 
 

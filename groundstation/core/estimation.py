@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from groundstation.core.angles import wrap_pi
 from groundstation.core.control.types import NavState
 
 Array = NDArray[np.float64]
@@ -61,7 +62,7 @@ def _predict_kernel(x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, by
         sphi, cphi = math.sin(phi), math.cos(phi)
         sth, cth = math.sin(th), math.cos(th)
         psi = yaw[i] + (w[i, 1] * sphi + w[i, 2] * cphi) / cth * dt
-        psi = math.pi - ((math.pi - psi) % (2.0 * math.pi))
+        psi = wrap_pi(psi)
         yaw[i] = psi
         euler[i, 0], euler[i, 1], euler[i, 2] = phi, th, psi
         cps, sps = math.cos(psi), math.sin(psi)
@@ -177,7 +178,7 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
                     bP[m, i, a, j, 2] -= c2
         if yaw_gain > 0.0 and math.isfinite(yz[i]):
             e = yz[i] - byaw[k, i]
-            e = math.pi - ((math.pi - e) % (2.0 * math.pi))
+            e = wrap_pi(e)
             dy = yaw_gain * e
             for mm in range(nm):
                 byaw[newer[mm], i] += dy
@@ -191,7 +192,7 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
                     s = 0.5 * (P[i, a, j, c] + P[i, a, c, j])
                     P[i, a, j, c] = s
                     P[i, a, c, j] = s
-        yaw[i] = math.pi - ((math.pi - byaw[head, i]) % (2.0 * math.pi))
+        yaw[i] = wrap_pi(byaw[head, i])
 
 
 @njit(cache=True)

@@ -160,9 +160,12 @@ def thrust_axis(R: ArrayLike) -> Array:
 
 
 def wrap_angle(a: ArrayLike) -> Array:
-    """Wrap angles to (−π, π]."""
+    """Wrap angles to (−π, π]: π − mod(π − a, 2π), and angles already in (−π, π] as they are
+    (exactly: the formula would move some by an ulp). The kernels' version is
+    :func:`groundstation.core.angles.wrap_pi`."""
     a = np.asarray(a, dtype=float)
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+    inside = (a > -np.pi) & (a <= np.pi)
+    return np.where(inside, a, np.pi - np.mod(np.pi - a, 2 * np.pi))
 
 
 # --- Boundary conversions: world ENU (z up) <-> MAVLink NED --------------------------------------

@@ -62,7 +62,9 @@ def _ok2(a: np.ndarray, n: int) -> bool:
 
 @njit(cache=True, error_model="numpy")
 def _wrap(a: float) -> float:
-    """frames.wrap_angle: π − mod(π − a, 2π)."""
+    """frames.wrap_angle: π − mod(π − a, 2π), an angle already in (−π, π] as it is."""
+    if -math.pi < a <= math.pi:
+        return a
     return math.pi - np.mod(math.pi - a, TWO_PI)
 
 

@@ -381,8 +381,14 @@ def _island_steps(
                     wn = math.sqrt(p_ * p_ + q_ * q_ + r_ * r_)
                     if wn > 1e-12:
                         h = 0.5 * wn * dt
-                        s = math.sin(h) / wn
-                        dw, dx_, dy_, dz_ = math.cos(h), p_ * s, q_ * s, r_ * s
+                        if h < 0.02:  # Taylor to h⁶: exact to rounding, no sin/cos calls
+                            h2 = h * h
+                            s = 0.5 * dt * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0)))
+                            cw = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0))
+                        else:
+                            s = math.sin(h) / wn
+                            cw = math.cos(h)
+                        dw, dx_, dy_, dz_ = cw, p_ * s, q_ * s, r_ * s
                         nw = qw * dw - qx * dx_ - qy * dy_ - qz * dz_
                         nx = qw * dx_ + qx * dw + qy * dz_ - qz * dy_
                         ny = qw * dy_ - qx * dz_ + qy * dw + qz * dx_
@@ -616,7 +622,9 @@ def _island_steps(
             for m_ in range(m0, m1):
                 a_ = pairs[m_, 0]
                 b_ = pairs[m_, 1]
-                dxy = math.hypot(X[a_, 0] - X[b_, 0], X[a_, 1] - X[b_, 1]) - P[a_, P_R] - P[b_, P_R]
+                ex = X[a_, 0] - X[b_, 0]
+                ey = X[a_, 1] - X[b_, 1]
+                dxy = math.sqrt(ex * ex + ey * ey) - P[a_, P_R] - P[b_, P_R]
                 dzz = abs(X[a_, 2] - X[b_, 2]) - 0.5 * (P[a_, P_H] + P[b_, P_H])
                 dd = max(dxy, dzz)
                 now = 1 if dd < 0.0 else 0

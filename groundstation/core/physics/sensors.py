@@ -27,6 +27,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames, noise
+from groundstation.core.angles import wrap_pi
 
 Array = NDArray[np.float64]
 
@@ -321,7 +322,7 @@ def _imu_ahrs_kernel(X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, et
         eta[i, 0] = phi + off[i, 0] + r[b + 12] * ahn
         eta[i, 1] = th + off[i, 1] + r[b + 13] * ahn
         e = psi + off[i, 2] + r[b + 14] * ahn
-        eta[i, 2] = math.pi - ((math.pi - e) % (2.0 * math.pi))
+        eta[i, 2] = wrap_pi(e)
 
 
 @dataclass(frozen=True)
