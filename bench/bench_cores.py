@@ -19,7 +19,7 @@ import time
 import numpy as np
 from numba import njit
 
-@njit(cache=True)
+@njit
 def work(n):
     s = 0.0
     for i in range(n):
