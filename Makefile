@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 MISSION ?= mission_files/paper_exp1_dynamic_formation.yaml
 
-.PHONY: demo evaluate test setup lint bench clean
+.PHONY: demo evaluate test setup lint bench clean clean-numba
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -31,3 +31,6 @@ bench: setup  ## benchmarks (not part of pass/fail)
 
 clean:
 	rm -rf out .pytest_cache .ruff_cache
+
+clean-numba:  ## drop numba's compiled-kernel cache (after editing a kernel that others call)
+	find groundstation -name '*.nbi' -delete -o -name '*.nbc' -delete

@@ -11,7 +11,7 @@ figure.
 ``--reference`` times the modular reference loop (``RunConfig(fast=False)``) instead of the
 fast loop (one compiled flight-computer call per tick), for before/after comparisons at the same
 load. The batched run steps its teams on numba's threads (``RunConfig.parallel``, automatic for
->= 32 drones); ``--serial`` also times it on one thread, right after, for comparison.
+>= 128 drones); ``--serial`` also times it on one thread, right after, for comparison.
 
 Usage: python bench/bench_evaluate.py [--teams 100] [--batched-seconds 20] [--controller paper]
        [--reference] [--serial] [--skip-single]

@@ -71,7 +71,7 @@ class RunConfig:
     interact; each has its own wind gusts and sensor noise. Metrics and the log are team 0's."""
     parallel: bool | None = None
     """Step the teams of a batched world on numba's threads (flight software and physics, one
-    parallel region per tick); None: when the world has >= 2 teams and >= 32 drones (see
+    parallel region per tick); None: when the world has >= 2 teams and >= 128 drones (see
     :class:`~groundstation.core.physics.world.World`). Same results bit for bit either way."""
     fast: bool = True
     """Run each loop tick's flight software as one compiled call

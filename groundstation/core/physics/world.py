@@ -84,6 +84,13 @@ def _team_pairs(payload_of: NDArray[np.int64]) -> NDArray[np.int64]:
     return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
 
+PARALLEL_MIN_DRONES = 128
+"""Drones from which ``World(parallel=None)`` steps its islands on threads. Waking the other
+thread costs ~50 µs per parallel region on the 2-vCPU reference machine, and two threads give
+1.46x one (bench/bench_cores.py): the fast loop (~1.1 µs per drone and tick) breaks even near
+140 drones (BENCHMARKS.md). A world stepped alone for a few steps per call gains later still."""
+
+
 def _islands(
     payload_of: NDArray[np.int64], n_payloads: int, pairs: NDArray[np.int64]
 ) -> NDArray[np.int64]:
@@ -117,7 +124,8 @@ class World:
     ) -> None:
         """``parallel``: step the independent islands (a payload and its drones; in a batched
         world, the teams) on numba's threads; the same result bit for bit either way. None:
-        when there are at least 2 islands and 32 drones (below that the threads' start-up costs
+        when there are at least 2 islands and PARALLEL_MIN_DRONES drones (below that waking the
+        threads costs
         more than they save)."""
         self.team = team
         self.env = env or Environment()
@@ -147,7 +155,9 @@ class World:
         self._pairs = _team_pairs(self._pof)
         self._isl = _islands(self._pof, p, self._pairs)
         n_isl = self._isl.shape[0]
-        self.parallel = (n_isl >= 2 and n >= 32) if parallel is None else bool(parallel)
+        self.parallel = (
+            (n_isl >= 2 and n >= PARALLEL_MIN_DRONES) if parallel is None else bool(parallel)
+        )
         cap = int(event_capacity) if n_isl == 1 else max(64, int(event_capacity) // n_isl)
         self._ev_fc = np.zeros((n_isl * cap, 5))
         self._ev_ic = np.zeros((n_isl * cap, 4), dtype=np.int64)
