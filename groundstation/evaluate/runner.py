@@ -30,9 +30,11 @@ Python work per tick small, without changing what is simulated:
 
 from __future__ import annotations
 
+import gc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -146,85 +148,88 @@ def run_mission(
     next_progress = 0.0
     k = 0
     fc = FlightComputer(controller, nav_src) if cfg.fast and supports(controller, nav_src) else None
-    t0_wall = clock()
-    if fc is not None:
-        # The same event loop as below, the flight software of a tick in one compiled call with
-        # the physics steps up to the next event (see fastloop). Log rows are written in two
-        # parts: the world's before the tick's physics, the flight software's after it.
-        flog = _FastLogWriter(logw, fc)
-        ref_now: Reference = ref
-        while k < total_steps:
+    with _gc_paused():  # the loop's objects are short-lived: reference counting frees them
+        t0_wall = clock()
+        if fc is not None:
+            # The same event loop as below, the flight software of a tick in one compiled call with
+            # the physics steps up to the next event (see fastloop). Log rows are written in two
+            # parts: the world's before the tick's physics, the flight software's after it.
+            flog = _FastLogWriter(logw, fc)
+            ref_now: Reference = ref
+            while k < total_steps:
+                t = k * dt
+                do_force = k >= next_force
+                do_att = k >= next_att
+                row = flog.record_world() if k % per_log == 0 else -1
+                if k % per_clr == 0 and window[0] <= t <= window[1]:
+                    min_payload_clr = min(
+                        min_payload_clr, _payload_clearance(world, box_lo, box_hi)
+                    )
+                if progress is not None and t >= next_progress:
+                    progress(t, total_s)
+                    next_progress += 1.0
+                fdt = adt = 0.0
+                if do_force:
+                    if armed and t >= plan.duration:
+                        armed = False  # the plan is over: motors off on the floor
+                    if armed:
+                        ref_now = refs.at(j_force)
+                    fdt = t - last_force_t if j_force else 0.0
+                    last_force_t = t
+                    j_force += 1
+                    next_force = math.ceil(j_force * per_force - 1e-9)
+                if do_att:
+                    adt = t - last_att_t if j_att else 0.0
+                    last_att_t = t
+                    j_att += 1
+                    next_att = math.ceil(j_att * per_att - 1e-9)
+                nxt = min(next_force, next_att, total_steps, (k // per_log + 1) * per_log)
+                steps = max(1, nxt - k)
+                if do_force or do_att:
+                    fc.tick(t, do_force, fdt, do_att, adt, armed, ref_now, steps)
+                if row >= 0:
+                    flog.record_fc(row, t, ref_now)
+                if not (do_force or do_att):
+                    step_world(world, fc.thrust, fc.torque, steps)
+                k += steps
+        while fc is None and k < total_steps:
             t = k * dt
-            do_force = k >= next_force
-            do_att = k >= next_att
-            row = flog.record_world() if k % per_log == 0 else -1
+            if k >= next_force or k >= next_att:
+                nav = nav_src.update(t)
+            if k >= next_force:
+                if armed and t >= plan.duration:
+                    armed = False  # the plan is over: motors off on the floor
+                if armed:
+                    ref = refs.at(j_force)
+                    cmd = controller.force_step(t - last_force_t if j_force else 0.0, nav, ref)
+                else:
+                    cmd = AttitudeCommand(thrust=np.zeros(n), euler=nav.euler.copy())
+                last_force_t = t
+                j_force += 1
+                next_force = math.ceil(j_force * per_force - 1e-9)
+            if k >= next_att:
+                if armed:
+                    tau = controller.attitude_step(t - last_att_t if j_att else 0.0, nav, cmd)
+                else:
+                    tau = np.zeros((n, 3))
+                last_att_t = t
+                j_att += 1
+                next_att = math.ceil(j_att * per_att - 1e-9)
+            if k % per_log == 0:
+                logw.record(t, ref, nav, cmd)
             if k % per_clr == 0 and window[0] <= t <= window[1]:
                 min_payload_clr = min(min_payload_clr, _payload_clearance(world, box_lo, box_hi))
             if progress is not None and t >= next_progress:
                 progress(t, total_s)
                 next_progress += 1.0
-            fdt = adt = 0.0
-            if do_force:
-                if armed and t >= plan.duration:
-                    armed = False  # the plan is over: motors off on the floor
-                if armed:
-                    ref_now = refs.at(j_force)
-                fdt = t - last_force_t if j_force else 0.0
-                last_force_t = t
-                j_force += 1
-                next_force = math.ceil(j_force * per_force - 1e-9)
-            if do_att:
-                adt = t - last_att_t if j_att else 0.0
-                last_att_t = t
-                j_att += 1
-                next_att = math.ceil(j_att * per_att - 1e-9)
+            # Advance to the next loop tick or log row on the step grid. (The sensors are read only
+            # when the loops poll them, at their ticks, so a mocap sampling instant in between is no
+            # event: splitting world.step there would change nothing but cost a call.)
             nxt = min(next_force, next_att, total_steps, (k // per_log + 1) * per_log)
             steps = max(1, nxt - k)
-            if do_force or do_att:
-                fc.tick(t, do_force, fdt, do_att, adt, armed, ref_now, steps)
-            if row >= 0:
-                flog.record_fc(row, t, ref_now)
-            if not (do_force or do_att):
-                step_world(world, fc.thrust, fc.torque, steps)
+            world.step(cmd.thrust, tau, steps)
             k += steps
-    while fc is None and k < total_steps:
-        t = k * dt
-        if k >= next_force or k >= next_att:
-            nav = nav_src.update(t)
-        if k >= next_force:
-            if armed and t >= plan.duration:
-                armed = False  # the plan is over: motors off on the floor
-            if armed:
-                ref = refs.at(j_force)
-                cmd = controller.force_step(t - last_force_t if j_force else 0.0, nav, ref)
-            else:
-                cmd = AttitudeCommand(thrust=np.zeros(n), euler=nav.euler.copy())
-            last_force_t = t
-            j_force += 1
-            next_force = math.ceil(j_force * per_force - 1e-9)
-        if k >= next_att:
-            if armed:
-                tau = controller.attitude_step(t - last_att_t if j_att else 0.0, nav, cmd)
-            else:
-                tau = np.zeros((n, 3))
-            last_att_t = t
-            j_att += 1
-            next_att = math.ceil(j_att * per_att - 1e-9)
-        if k % per_log == 0:
-            logw.record(t, ref, nav, cmd)
-        if k % per_clr == 0 and window[0] <= t <= window[1]:
-            min_payload_clr = min(min_payload_clr, _payload_clearance(world, box_lo, box_hi))
-        if progress is not None and t >= next_progress:
-            progress(t, total_s)
-            next_progress += 1.0
-        # Advance to the next loop tick or log row on the step grid. (The sensors are read only
-        # when the loops poll them, at their ticks, so a mocap sampling instant in between is no
-        # event: splitting world.step there would change nothing but cost a call.)
-        nxt = min(next_force, next_att, total_steps, (k // per_log + 1) * per_log)
-        steps = max(1, nxt - k)
-        world.step(cmd.thrust, tau, steps)
-        k += steps
-    wall = clock() - t0_wall
+        wall = clock() - t0_wall
     if progress is not None:
         progress(total_s, total_s)
 
@@ -255,6 +260,19 @@ def run_mission(
         "final_state": np.concatenate([world._X.ravel(), world._Y.ravel(), world.tension]),
     }
     return RunResult(metrics=metrics, log=log, plan=plan, window=window, extra=extra)
+
+
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block (its passes, triggered by the loop's
+    many short-lived objects, cost ~1.5% of a batched run and pause it at random)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _tile(ref: Reference, teams: int) -> Reference:

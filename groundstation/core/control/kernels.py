@@ -82,7 +82,7 @@ def _thrust_direction(
     mx: float, my: float, mz: float, yaw: float, f_max: float, limit: float
 ) -> tuple[float, float, float]:
     """thrust_direction for one drone → (f_d, φ_d, θ_d); ``limit`` = min(tilt_max, π/2)."""
-    horiz = math.hypot(mx, my)
+    horiz = math.sqrt(mx * mx + my * my)  # not hypot: a libm call per drone and tick
     norm = math.sqrt(mx * mx + my * my + mz * mz)
     tilt = math.atan2(horiz, mz)
     if tilt > limit or mz <= 0.0 or norm == 0.0:
@@ -110,7 +110,7 @@ def _thrust_direction(
     bx = c * b0 + s * b1
     by = -s * b0 + c * b1
     theta = math.atan2(bx, b2)
-    phi = math.atan2(-by, math.hypot(bx, b2))
+    phi = math.atan2(-by, math.sqrt(bx * bx + b2 * b2))
     return f, phi, theta
 
 
