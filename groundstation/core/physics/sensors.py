@@ -127,8 +127,13 @@ class Mocap:
         self._queue: deque[MocapSample] = deque()
         self._lost = np.zeros(self.n + self.p, dtype=bool)
         self._u = np.zeros((0, self.n + self.p))
-        self._r = np.zeros((0, 6 * self.n + 3 * self.p))
         self._row = 0
+        # position and attitude noise: one stream per body (6 deviates a frame for a drone, 3 for
+        # a payload), drawn by the compiled generator (numpy's costs ~3x as much per deviate)
+        ss = np.random.SeedSequence(self._seed).spawn(2)
+        self._gd = noise.stream_states(int(ss[0].generate_state(1)[0]), self.n)
+        self._gp = noise.stream_states(int(ss[1].generate_state(1)[0]), self.p)
+        self._r = np.zeros(6 * self.n + 3 * self.p)
         c = self.config
         if c.dropout_prob > 0.0:
             self._p_exit = 1.0 / max(c.dropout_burst, 1.0)
@@ -145,10 +150,12 @@ class Mocap:
         n, p = self.n, self.p
         if self._row >= self._u.shape[0]:
             self._u = self.rng.random((64, n + p))
-            self._r = self.rng.standard_normal((64, 6 * n + 3 * p))
             self._row = 0
         k = self._row
         self._row += 1
+        r = self._r
+        noise.fill_normals(self._gd, r, 0, n, 6, noise.KN, noise.WN, noise.FN)
+        noise.fill_normals(self._gp, r[6 * n :], 0, p, 3, noise.KN, noise.WN, noise.FN)
         pos_m = np.empty((n, 3))
         quat_m = np.empty((n, 4))
         pay_m = np.empty((p, 3))
@@ -157,7 +164,7 @@ class Mocap:
         pay = np.zeros((p, 3)) if payload_pos is None else np.asarray(payload_pos, float)
         _mocap_kernel(
             np.asarray(pos, float), np.asarray(quat, float), pay.reshape(p, 3), self._lost,
-            self._u[k], self._r[k], c.pos_noise, c.att_noise, self._p_enter, self._p_exit,
+            self._u[k], r, c.pos_noise, c.att_noise, self._p_enter, self._p_exit,
             pos_m, quat_m, pay_m, valid, yaw_m,
         )  # fmt: skip
         return MocapSample(t, t + c.latency, pos_m, quat_m, valid[:n], pay_m, valid[n:], yaw_m)
