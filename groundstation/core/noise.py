@@ -99,23 +99,12 @@ def _tail(state, i, w, kn, wn, fn):
             return hz * wn[iz]
 
 
-@njit(cache=True)
-def normal(state, i, kn, wn, fn):
-    """One standard normal deviate from stream ``i`` (``state[i]`` advances)."""
-    w = _word(state, i)
-    iz = int(w & _LOW7)
-    hz = float(int(w >> _S32) - 2147483648)
-    if abs(hz) < kn[iz]:
-        return hz * wn[iz]
-    return _tail(state, i, w, kn, wn, fn)
-
-
 @njit(cache=True, nogil=True)
 def fill_normals(state, out, d0, d1, per, kn, wn, fn):
     """``out[per * i : per * (i + 1)]`` ← ``per`` deviates of stream i, for i in d0:d1.
 
-    (The fast path is written out here rather than calling :func:`normal`: a call per deviate
-    with array arguments costs numba's reference counting ~15x the deviate itself.)"""
+    (The ziggurat's fast path is written out in the loop: a helper called per deviate with array
+    arguments cost numba's reference counting ~15x the deviate itself.)"""
     for i in range(d0, d1):
         b = per * i
         s = state[i]
@@ -142,4 +131,4 @@ def standard_normal(state: NDArray[np.uint64], per: int) -> NDArray[np.float64]:
     return out
 
 
-__all__ = ["FN", "KN", "WN", "fill_normals", "normal", "standard_normal", "stream_states"]
+__all__ = ["FN", "KN", "WN", "fill_normals", "standard_normal", "stream_states"]

@@ -112,26 +112,9 @@ def _segment_hits_box(ax, ay, az, bx, by, bz, lx, ly, lz, hx, hy, hz):
 
 
 @njit(cache=True)
-def _record(ev_f, ev_i, ev_n, t, kind, idx, obs, other, x, y, z, depth):
-    m = ev_n[0]
-    if m < ev_f.shape[0]:
-        ev_f[m, 0] = t
-        ev_f[m, 1] = x
-        ev_f[m, 2] = y
-        ev_f[m, 3] = z
-        ev_f[m, 4] = depth
-        ev_i[m, 0] = kind
-        ev_i[m, 1] = idx
-        ev_i[m, 2] = obs
-        ev_i[m, 3] = other
-        ev_n[0] = m + 1
-    else:
-        ev_n[1] += 1
-
-
-@njit(cache=True)
 def _record_isl(ev_fc, ev_ic, ev_nc, c, t, kind, idx, obs, other, x, y, z, depth):
-    """_record into island c's slice of the per-island event buffers."""
+    """Record an event in island c's slice of the per-island event buffers (a full slice counts
+    the event as dropped in ev_nc[c, 1])."""
     cap = ev_fc.shape[0] // ev_nc.shape[0]
     m = ev_nc[c, 0]
     if m < cap:
