@@ -25,8 +25,9 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
+from groundstation.core.angles import wrap_pi
+
 HALF_PI = math.pi / 2
-TWO_PI = 2.0 * math.pi
 
 
 def _gain(k: np.ndarray, i: int, j: int) -> float:
@@ -58,14 +59,6 @@ def _okg_impl(k, n):
 @njit(cache=True, error_model="numpy")
 def _ok2(a: np.ndarray, n: int) -> bool:
     return a.shape[0] == n and a.shape[1] == 3
-
-
-@njit(cache=True, error_model="numpy")
-def _wrap(a: float) -> float:
-    """frames.wrap_angle: π − mod(π − a, 2π), an angle already in (−π, π] as it is."""
-    if -math.pi < a <= math.pi:
-        return a
-    return math.pi - np.mod(math.pi - a, TWO_PI)
 
 
 @njit(cache=True, error_model="numpy")
@@ -438,7 +431,7 @@ def attitude_step(
         # Law (36).
         for j in range(3):
             dj = d0 if j == 0 else (d1 if j == 1 else d2)
-            e_r = _gain(k4, i, j) * _wrap(euler_d[i, j] - euler[i, j]) - dj
+            e_r = _gain(k4, i, j) * wrap_pi(euler_d[i, j] - euler[i, j]) - dj
             if use_der:
                 raw = (e_r - er_prev[i, j]) / dt
                 der[i, j] = der[i, j] + a_der * (raw - der[i, j])
@@ -592,7 +585,7 @@ def cascade_attitude_step(
         cth = math.cos(euler[i, 1])
         sth = math.sin(euler[i, 1])
         for j in range(3):
-            ee[j] = gains[0, j] * _wrap(euler_d[i, j] - euler[i, j])
+            ee[j] = gains[0, j] * wrap_pi(euler_d[i, j] - euler[i, j])
         rs0 = ee[0] - sth * ee[2]
         rs1 = cphi * ee[1] + cth * sphi * ee[2]
         rs2 = -sphi * ee[1] + cth * cphi * ee[2]
