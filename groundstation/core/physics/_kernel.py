@@ -807,11 +807,10 @@ def _v1(buf, L, k):
     return buf[o : o + L[k, 1]]
 
 
-@njit(cache=True, nogil=True)
-def run_packed(F, IB, C, L, steps):
-    """:func:`run_steps` on views of the flat buffers F (float64), IB (int64), C (int8); row k of
-    L = (offset, rows, cols) of the k-th array of FLOATS + INTS + INT8S."""
-    return run_steps(
+@njit(cache=True, inline="always")
+def _unpack(F, IB, C, L):
+    """:func:`run_steps`'s arrays, as views of the flat buffers, in its argument order."""
+    return (
         _v2(F, L, L_X), _v2(F, L, L_P), _v1(IB, L, L_POF), _v2(F, L, L_Y), _v2(F, L, L_Q),
         _v2(F, L, L_CMD), _v1(F, L, L_S), _v2(F, L, L_BOX_LO), _v2(F, L, L_BOX_HI),
         _v1(F, L, L_WC), _v2(F, L, L_GUST), _v2(F, L, L_B), _v1(F, L, L_BSPEED),
@@ -819,20 +818,18 @@ def run_packed(F, IB, C, L, steps):
         _v1(IB, L, L_NSTATE), _v2(IB, L, L_PAIRS), _v1(F, L, L_TENSION), _v1(C, L, L_TAUT),
         _v1(F, L, L_SLACK_SINCE), _v2(F, L, L_DFORCE), _v2(F, L, L_WIND_OUT), _v2(C, L, L_COLL),
         _v1(C, L, L_PAIR_COLL), _v2(F, L, L_EV_F), _v2(IB, L, L_EV_I), _v1(IB, L, L_EV_N),
-        _v2(IB, L, L_ISL), _v2(F, L, L_EV_FC), _v2(IB, L, L_EV_IC), _v2(IB, L, L_EV_NC), steps,
+        _v2(IB, L, L_ISL), _v2(F, L, L_EV_FC), _v2(IB, L, L_EV_IC), _v2(IB, L, L_EV_NC),
     )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def run_packed(F, IB, C, L, steps):
+    """:func:`run_steps` on views of the flat buffers F (float64), IB (int64), C (int8); row k of
+    L = (offset, rows, cols) of the k-th array of FLOATS + INTS + INT8S."""
+    return run_steps(*_unpack(F, IB, C, L), steps)
 
 
 @njit(cache=True, nogil=True)
 def run_packed_parallel(F, IB, C, L, steps):
     """:func:`run_steps_parallel` on the flat buffers (as :func:`run_packed`)."""
-    return run_steps_parallel(
-        _v2(F, L, L_X), _v2(F, L, L_P), _v1(IB, L, L_POF), _v2(F, L, L_Y), _v2(F, L, L_Q),
-        _v2(F, L, L_CMD), _v1(F, L, L_S), _v2(F, L, L_BOX_LO), _v2(F, L, L_BOX_HI),
-        _v1(F, L, L_WC), _v2(F, L, L_GUST), _v2(F, L, L_B), _v1(F, L, L_BSPEED),
-        _v1(F, L, L_BU), _v1(F, L, L_GP), _v2(F, L, L_BP), _v2(F, L, L_NOISE),
-        _v1(IB, L, L_NSTATE), _v2(IB, L, L_PAIRS), _v1(F, L, L_TENSION), _v1(C, L, L_TAUT),
-        _v1(F, L, L_SLACK_SINCE), _v2(F, L, L_DFORCE), _v2(F, L, L_WIND_OUT), _v2(C, L, L_COLL),
-        _v1(C, L, L_PAIR_COLL), _v2(F, L, L_EV_F), _v2(IB, L, L_EV_I), _v1(IB, L, L_EV_N),
-        _v2(IB, L, L_ISL), _v2(F, L, L_EV_FC), _v2(IB, L, L_EV_IC), _v2(IB, L, L_EV_NC), steps,
-    )  # fmt: skip
+    return run_steps_parallel(*_unpack(F, IB, C, L), steps)
