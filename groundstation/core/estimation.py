@@ -53,8 +53,14 @@ class NavEstimatorConfig:
 
 
 @njit(cache=True)
-def _predict_kernel(x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head, t_new):
-    """Propagate (p, v, b) per drone/axis and the yaw; write ring-buffer slot ``head``."""
+def _predict_kernel(
+    x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head, t_new, trig
+):  # fmt: skip
+    """Propagate (p, v, b) per drone/axis and the yaw; write ring-buffer slot ``head``.
+
+    ``trig`` (n, 9) receives (φ, θ, ψ, cφ, sφ, cθ, sθ, cψ, sψ) of the new ``euler``: the
+    control kernels take their sines and cosines from it when the angles still match exactly
+    (``math.sin``/``math.cos`` of the same double: the same result, computed once a tick)."""
     n = x.shape[0]
     g = 9.80665
     for i in range(n):
@@ -65,7 +71,11 @@ def _predict_kernel(x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, by
         psi = wrap_pi(psi)
         yaw[i] = psi
         euler[i, 0], euler[i, 1], euler[i, 2] = phi, th, psi
+        byaw[head, i] = psi
         cps, sps = math.cos(psi), math.sin(psi)
+        trig[i, 0], trig[i, 1], trig[i, 2] = phi, th, psi
+        trig[i, 3], trig[i, 4], trig[i, 5], trig[i, 6] = cphi, sphi, cth, sth
+        trig[i, 7], trig[i, 8] = cps, sps
         # R(η) f, eq. (27)'s convention R = Rz Ry Rx
         fx, fy, fz = f[i, 0], f[i, 1], f[i, 2]
         a0 = (
@@ -112,10 +122,17 @@ def _predict_kernel(x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, by
             P[i, a, 1, 1] = n11
             P[i, a, 1, 2] = P[i, a, 2, 1] = n12
             P[i, a, 2, 2] = n22
+            # the ring-buffer slot, written here (a separate copy of x and P afterwards cost
+            # 60 ns per drone: a second pass over arrays that no longer sit in the cache)
+            for c in range(3):
+                bx[head, i, a, c] = x[i, a, c]
+            bP[head, i, a, 0, 0] = n00
+            bP[head, i, a, 0, 1] = bP[head, i, a, 1, 0] = n01
+            bP[head, i, a, 0, 2] = bP[head, i, a, 2, 0] = n02
+            bP[head, i, a, 1, 1] = n11
+            bP[head, i, a, 1, 2] = bP[head, i, a, 2, 1] = n12
+            bP[head, i, a, 2, 2] = n22
     bt[head] = t_new
-    bx[head] = x
-    bP[head] = P
-    byaw[head] = yaw
 
 
 @njit(cache=True)
@@ -143,55 +160,56 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
     KHP = np.empty((3, 3))
     FM = np.empty((3, 3))
     for i in range(n):
-        if not ok[i]:
-            continue
+        if ok[i]:
+            for a in range(3):
+                S = bP[k, i, a, 0, 0] + r2
+                y = z[i, a] - bx[k, i, a, 0]
+                if abs(y) > gate * math.sqrt(S):
+                    continue
+                for j in range(3):
+                    Kv[j] = bP[k, i, a, j, 0] / S
+                    Pr[j] = bP[k, i, a, 0, j]
+                for j in range(3):
+                    for c in range(3):
+                        KHP[j, c] = Kv[j] * Pr[c]
+                for mm in range(nm):
+                    m = newer[mm]
+                    tau = bt[m] - tk
+                    # F δ with δ = K y
+                    d0, d1, d2 = Kv[0] * y, Kv[1] * y, Kv[2] * y
+                    bx[m, i, a, 0] += d0 + tau * d1 - 0.5 * tau * tau * d2
+                    bx[m, i, a, 1] += d1 - tau * d2
+                    bx[m, i, a, 2] += d2
+                    # F KHP Fᵀ
+                    for j in range(3):
+                        FM[0, j] = KHP[0, j] + tau * KHP[1, j] - 0.5 * tau * tau * KHP[2, j]
+                        FM[1, j] = KHP[1, j] - tau * KHP[2, j]
+                        FM[2, j] = KHP[2, j]
+                    for j in range(3):
+                        c0 = FM[j, 0] + tau * FM[j, 1] - 0.5 * tau * tau * FM[j, 2]
+                        c1 = FM[j, 1] - tau * FM[j, 2]
+                        c2 = FM[j, 2]
+                        bP[m, i, a, j, 0] -= c0
+                        bP[m, i, a, j, 1] -= c1
+                        bP[m, i, a, j, 2] -= c2
+            if yaw_gain > 0.0 and math.isfinite(yz[i]):
+                e = yz[i] - byaw[k, i]
+                e = wrap_pi(e)
+                dy = yaw_gain * e
+                for mm in range(nm):
+                    byaw[newer[mm], i] += dy
+        # the current state = the newest slot (per drone, while its rows are in the cache)
         for a in range(3):
-            S = bP[k, i, a, 0, 0] + r2
-            y = z[i, a] - bx[k, i, a, 0]
-            if abs(y) > gate * math.sqrt(S):
-                continue
             for j in range(3):
-                Kv[j] = bP[k, i, a, j, 0] / S
-                Pr[j] = bP[k, i, a, 0, j]
-            for j in range(3):
+                x[i, a, j] = bx[head, i, a, j]
                 for c in range(3):
-                    KHP[j, c] = Kv[j] * Pr[c]
-            for mm in range(nm):
-                m = newer[mm]
-                tau = bt[m] - tk
-                # F δ with δ = K y
-                d0, d1, d2 = Kv[0] * y, Kv[1] * y, Kv[2] * y
-                bx[m, i, a, 0] += d0 + tau * d1 - 0.5 * tau * tau * d2
-                bx[m, i, a, 1] += d1 - tau * d2
-                bx[m, i, a, 2] += d2
-                # F KHP Fᵀ
-                for j in range(3):
-                    FM[0, j] = KHP[0, j] + tau * KHP[1, j] - 0.5 * tau * tau * KHP[2, j]
-                    FM[1, j] = KHP[1, j] - tau * KHP[2, j]
-                    FM[2, j] = KHP[2, j]
-                for j in range(3):
-                    c0 = FM[j, 0] + tau * FM[j, 1] - 0.5 * tau * tau * FM[j, 2]
-                    c1 = FM[j, 1] - tau * FM[j, 2]
-                    c2 = FM[j, 2]
-                    bP[m, i, a, j, 0] -= c0
-                    bP[m, i, a, j, 1] -= c1
-                    bP[m, i, a, j, 2] -= c2
-        if yaw_gain > 0.0 and math.isfinite(yz[i]):
-            e = yz[i] - byaw[k, i]
-            e = wrap_pi(e)
-            dy = yaw_gain * e
-            for mm in range(nm):
-                byaw[newer[mm], i] += dy
-    x[:] = bx[head]
-    P[:] = bP[head]
-    for i in range(n):
-        # P ← ½ (P + Pᵀ) per axis, in place (the diagonal is unchanged: ½ (p + p) = p)
-        for a in range(3):
+                    P[i, a, j, c] = bP[head, i, a, j, c]
+            # P ← ½ (P + Pᵀ) (the diagonal is unchanged: ½ (p + p) = p)
             for j in range(3):
                 for c in range(j + 1, 3):
-                    s = 0.5 * (P[i, a, j, c] + P[i, a, c, j])
-                    P[i, a, j, c] = s
-                    P[i, a, c, j] = s
+                    sm = 0.5 * (P[i, a, j, c] + P[i, a, c, j])
+                    P[i, a, j, c] = sm
+                    P[i, a, c, j] = sm
         yaw[i] = wrap_pi(byaw[head, i])
 
 
@@ -246,6 +264,9 @@ class NavEstimator:
         self.euler[:, 2] = self.yaw
         self.omega = np.zeros((n, 3))
         self.acc = np.zeros((n, 3))
+        # (φ, θ, ψ, cφ, sφ, cθ, sθ, cψ, sψ) of the last prediction's euler (_predict_kernel);
+        # the yaw columns go stale when a mocap fix moves the yaw (users compare the angles)
+        self.trig = np.full((n, 9), np.nan)
         B = c.buffer
         self._bt = np.full(B, -np.inf)
         self._bx = np.zeros((B, n, 3, 3))
@@ -276,7 +297,7 @@ class NavEstimator:
             np.asarray(gyro, dtype=float).reshape(n, 3),
             np.asarray(accel_body, dtype=float).reshape(n, 3),
             float(dt), c.accel_noise**2, c.bias_walk**2, self.acc, self.euler,
-            self._bt, self._bx, self._bP, self._byaw, self._head, self.t,
+            self._bt, self._bx, self._bP, self._byaw, self._head, self.t, self.trig,
         )  # fmt: skip
         self.omega[:] = gyro
 

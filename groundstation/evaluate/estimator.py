@@ -34,12 +34,12 @@ from groundstation.core.physics.world import World
 @njit(cache=True)
 def _imu_predict(
     X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, eta,
-    x, P, yaw, dt, qa, qb, acc, euler, omega, bt, bx, bP, byaw, head, t_new,
+    x, P, yaw, dt, qa, qb, acc, euler, omega, bt, bx, bP, byaw, head, t_new, trig,
 ):  # fmt: skip
     """SensorSuite.poll's IMU/AHRS kernel, then NavEstimator.predict's kernel, in one call."""
     _imu_ahrs_kernel(X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, eta)
     _predict_kernel(x, P, yaw, eta, gyro, accel, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head,
-                    t_new)  # fmt: skip
+                    t_new, trig)  # fmt: skip
     omega[:] = gyro
 
 
@@ -121,7 +121,7 @@ class TeamNavigation:
             X, r, math.sqrt(max(dts, 0.0)), gn, an, gw, aw, ahn, su.imu.gyro_bias,
             su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,
             est.x, est.P, est.yaw, dt, qa, qb, est.acc, est.euler, est.omega,
-            est._bt, est._bx, est._bP, est._byaw, head, t_new,
+            est._bt, est._bx, est._bP, est._byaw, head, t_new, est.trig,
         )  # fmt: skip
         # --- mocap: the modules' own path ---
         mo = su.mocap

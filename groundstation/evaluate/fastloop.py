@@ -69,7 +69,7 @@ def _fs(
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
-    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
 ):  # fmt: skip
     """The flight software of drones d0:d1 for one loop tick (see :func:`_tick`): every
     per-drone array is sliced to those rows, so disjoint row ranges may run in parallel. (The
@@ -127,6 +127,7 @@ def _fs(
     tau_cmd, der = _rows(tau_cmd, N, d0, d1), _rows(der, N, d0, d1)
     prev_eta, prev_omega = _rows(prev_eta, N, d0, d1), _rows(prev_omega, N, d0, d1)
     trig, vi, ri = _rows(trig, N, d0, d1), _rows(vi, N, d0, d1), _rows(ri, N, d0, d1)
+    etrig, ytrig = etrig[d0:d1], _rows(ytrig, N, d0, d1)
     if do_mocap:
         mz, myaw, mvalid = mz[d0:d1], myaw[d0:d1], mvalid[d0:d1]
     if do_predict:
@@ -136,7 +137,7 @@ def _fs(
         _imu_ahrs_kernel(X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], gb, ab, off, gyro, accel, eta)
         _predict_kernel(
             x, P, yaw, eta, gyro, accel, pdt, sc[5], sc[6], acc, euler, bt, bx, bP, byaw, head,
-            t_new,
+            t_new, etrig,
         )  # fmt: skip
         omega[:] = gyro
     if do_mocap:
@@ -156,7 +157,7 @@ def _fs(
         elif ctl == 0:
             ok = CK.paper_force_step(
                 fdt, FP, npos, nvel, acc, euler, rp, rv, ra, ryaw, motor_y, f_cmd, v_prev,
-                b_prev, D_hat, out_f, out_eta,
+                b_prev, D_hat, out_f, out_eta, etrig, ytrig,
             )  # fmt: skip
             if not ok:
                 return False
@@ -174,7 +175,7 @@ def _fs(
             ok = CK.attitude_step(
                 adt, euler, omega, out_eta, PA, k3, k4, k5, cutoff, exact, observer, E, obs_x,
                 obs_y, amotor_y, tau_cmd, have_prev, er_prev, der, prev_eta, prev_omega, trig,
-                out_tau,
+                out_tau, etrig,
             )  # fmt: skip
             if not ok:
                 return False
@@ -200,7 +201,7 @@ def _tick(
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
-    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
 ):  # fmt: skip
     """One loop tick: [IMU/AHRS + prediction], [mocap correction], nav read-out, [force loop],
     [attitude loop] (:func:`_fs` on every drone).
@@ -224,7 +225,7 @@ def _tick(
         head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb, ab, off, x, P,
         yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd, v_prev, b_prev, D_hat,
         cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd, der, prev_eta, prev_omega,
-        trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
+        trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
     )  # fmt: skip
     if not ok:
         return -1
@@ -239,7 +240,7 @@ def _tick_parallel(
     rp, rv, ra, fdt, adt, E, have_prev, steps,
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
-    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
+    tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
 ):  # fmt: skip
     """:func:`_tick` with the world's islands (its teams) split into nstate[3] contiguous
     ranges, each range's flight software and physics steps on one of numba's threads, in one
@@ -283,7 +284,8 @@ def _tick_parallel(
                 sq, pdt, head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb,
                 ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd,
                 v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd,
-                der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn,
+                der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig,
+                ytrig,
             )  # fmt: skip
             fail[k] = not ok
         if nsteps > 0 and not fail[k]:
@@ -426,7 +428,8 @@ class FlightComputer:
             est.x, est.P, est.yaw, est.acc, est.euler, est.omega, est._bt, est._bx, est._bP,
             est._byaw, None, *self._fo, cutoff, exact, observer, obs_x, obs_y, amotor_y,
             tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, w._F, w._I, w._C, w._L,
-            su.noise_state, noise.KN, noise.WN, noise.FN,
+            su.noise_state, noise.KN, noise.WN, noise.FN, est.trig,
+            controller._ytrig if self._ctl == CTL_PAPER else _Z2,
         )  # fmt: skip
         self._yaw_slot = 16
         # a world that steps its teams in parallel runs their flight software in parallel too
@@ -534,7 +537,7 @@ class FlightComputer:
                     X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], su.imu.gyro_bias,
                     su.imu.accel_bias, su.ahrs.offset, self._gyro, self._accel, self._eta,
                     est.x, est.P, est.yaw, pdt, sc[5], sc[6], est.acc, est.euler, est.omega,
-                    est._bt, est._bx, est._bP, est._byaw, head, t_new,
+                    est._bt, est._bx, est._bP, est._byaw, head, t_new, est.trig,
                 )  # fmt: skip
                 est.update(mc)
                 do_predict = False

@@ -71,3 +71,29 @@ def test_wrap_angle() -> None:
     np.testing.assert_allclose(
         f.wrap_angle([3 * np.pi / 2, -3 * np.pi / 2, 0.1]), [-np.pi / 2, np.pi / 2, 0.1]
     )
+
+
+def test_fast_atan2_matches_math_atan2() -> None:
+    """core.angles.atan2 is math.atan2 to 2 ulp everywhere, and exactly at the special values."""
+    import math
+
+    from groundstation.core.angles import atan2
+
+    rng = np.random.default_rng(11)
+    wide = 10.0 ** rng.uniform(-300, 300, (2, 2000))
+    y = np.concatenate([rng.normal(0, 1, 20000), rng.normal(0, 1e-6, 2000), wide[0]])
+    x = np.concatenate([rng.normal(0, 1, 20000), rng.normal(0, 1, 2000), -wide[1]])
+    worst = 0.0
+    for a, b in zip(y, x, strict=True):
+        ref = math.atan2(a, b)
+        got = atan2(a, b)
+        worst = max(worst, abs(got - ref) / math.ulp(ref) if ref != 0.0 else abs(got))
+    assert worst <= 2.0, worst
+    specials = [0.0, -0.0, 1.0, -1.0, math.inf, -math.inf, 1e-310, -1e-310]
+    for a in [*specials, math.nan]:
+        for b in [*specials, math.nan]:
+            ref, got = math.atan2(a, b), atan2(a, b)
+            if math.isnan(ref):
+                assert math.isnan(got), (a, b)
+            else:
+                assert got == ref and math.copysign(1.0, got) == math.copysign(1.0, ref), (a, b)

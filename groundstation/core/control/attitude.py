@@ -46,6 +46,8 @@ _NONE1 = np.zeros(0)
 _NONE2 = np.zeros((0, 3))
 _NONE3 = np.zeros((0, 3, 2))
 _NONE_E = np.zeros((2, 5))
+_NO_TRIG = np.zeros((0, 9))
+"""No estimator trig cache (the kernels then compute their sines and cosines)."""
 """Placeholders for the kernels' unused arguments."""
 
 
@@ -425,7 +427,7 @@ class AttitudeLoop:
             dt, euler, omega, euler_d, PA, self.k3, self.k4, self.k5,
             self.cutoff_hz, self.torque_map == "exact", observer,
             E, x, y_prev, motor_y, tau_cmd, have_prev, er_prev, der,
-            prev_eta, prev_omega, trig, out,
+            prev_eta, prev_omega, trig, out, _NO_TRIG,
         )  # fmt: skip
         return bool(ok)
 

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
-from groundstation.core.angles import wrap_pi
+from groundstation.core.angles import atan2, wrap_pi
 
 HALF_PI = math.pi / 2
 
@@ -72,13 +72,16 @@ def _lag_coeffs(dt: float, tau: float) -> tuple[float, float]:
 
 @njit(cache=True, error_model="numpy")
 def _thrust_direction(
-    mx: float, my: float, mz: float, yaw: float, f_max: float, limit: float
+    mx: float, my: float, mz: float, c: float, s: float, f_max: float, limit: float, cl: float
 ) -> tuple[float, float, float]:
-    """thrust_direction for one drone → (f_d, φ_d, θ_d); ``limit`` = min(tilt_max, π/2)."""
+    """thrust_direction for one drone → (f_d, φ_d, θ_d); (c, s) = (cos, sin) of the yaw,
+    ``limit`` = min(tilt_max, π/2), ``cl`` = cos(limit).
+
+    The tilt test atan2(|μ_xy|, μ_z) > limit is written μ_z < |μ| cos(limit) (the same for
+    μ_z > 0, where the tilt is in [0, π/2) and the cosine decreasing): no libm call."""
     horiz = math.sqrt(mx * mx + my * my)  # not hypot: a libm call per drone and tick
     norm = math.sqrt(mx * mx + my * my + mz * mz)
-    tilt = math.atan2(horiz, mz)
-    if tilt > limit or mz <= 0.0 or norm == 0.0:
+    if mz <= 0.0 or norm == 0.0 or mz < norm * cl:
         if horiz > 0.0:
             t_lim = min(limit, HALF_PI - 1e-9)
             st = math.sin(t_lim)
@@ -98,12 +101,10 @@ def _thrust_direction(
         f = 0.0
     if f > f_max:
         f = f_max
-    c = math.cos(yaw)
-    s = math.sin(yaw)
     bx = c * b0 + s * b1
     by = -s * b0 + c * b1
-    theta = math.atan2(bx, b2)
-    phi = math.atan2(-by, math.sqrt(bx * bx + b2 * b2))
+    theta = atan2(bx, b2)
+    phi = atan2(-by, math.sqrt(bx * bx + b2 * b2))
     return f, phi, theta
 
 
@@ -166,11 +167,18 @@ def paper_force_step(
     D_hat: np.ndarray,
     out_f: np.ndarray,
     out_eta: np.ndarray,
+    etrig: np.ndarray,
+    ytrig: np.ndarray,
 ) -> bool:
     """PaperController.force_step: ForceObserver.update (if the observer is on), eq. (22)/(12),
     thrust_direction (27), record_thrust. ``P`` (n, PF_COLS) the packed constants (see
     :func:`pack_paper_force`). ``D_hat`` is the observer's state (updated) or, without observer,
-    the fixed feed-forward (read only)."""
+    the fixed feed-forward (read only).
+
+    Sines and cosines computed once: ``etrig`` (n, 9) (φ, θ, ψ, cφ, sφ, cθ, sθ, cψ, sψ) of the
+    estimator's last prediction (:attr:`NavEstimator.trig`) is used for the drones whose
+    ``euler`` still equals its angles, exactly ((0, 9): compute them all); ``ytrig`` (n, 3)
+    (ψ_d, cψ_d, sψ_d) caches the reference yaw's (updated; (0, 3): no cache)."""
     n = P.shape[0]
     observer = P[0, PF_OBS] > 0.5
     accel_form = P[0, PF_ACCEL] > 0.5
@@ -189,6 +197,10 @@ def paper_force_step(
         and yaw.shape[0] == n
         and out_f.shape[0] == n
         and _ok2(out_eta, n)
+        and etrig.shape[1] == 9
+        and (etrig.shape[0] == n or etrig.shape[0] == 0)
+        and ytrig.shape[1] == 3
+        and (ytrig.shape[0] == n or ytrig.shape[0] == 0)
     ):
         return False
     if observer and not (
@@ -196,17 +208,26 @@ def paper_force_step(
     ):
         return False
     a_obs = math.exp(-W3 * dt)
+    cl = math.cos(limit)
     lag_tau = math.nan
     a_m = frac = 0.0
+    have_et = etrig.shape[0] == n
+    have_yt = ytrig.shape[0] == n
     for i in range(n):
         if observer:
             # b = R(η) e3
-            cphi = math.cos(euler[i, 0])
-            sphi = math.sin(euler[i, 0])
-            cth = math.cos(euler[i, 1])
-            sth = math.sin(euler[i, 1])
-            cpsi = math.cos(euler[i, 2])
-            spsi = math.sin(euler[i, 2])
+            if have_et and etrig[i, 0] == euler[i, 0] and etrig[i, 1] == euler[i, 1]:
+                cphi, sphi, cth, sth = etrig[i, 3], etrig[i, 4], etrig[i, 5], etrig[i, 6]
+            else:
+                cphi = math.cos(euler[i, 0])
+                sphi = math.sin(euler[i, 0])
+                cth = math.cos(euler[i, 1])
+                sth = math.sin(euler[i, 1])
+            if have_et and etrig[i, 2] == euler[i, 2]:
+                cpsi, spsi = etrig[i, 7], etrig[i, 8]
+            else:
+                cpsi = math.cos(euler[i, 2])
+                spsi = math.sin(euler[i, 2])
             b0 = cpsi * sth * cphi + spsi * sphi
             b1 = spsi * sth * cphi - cpsi * sphi
             b2 = cth * cphi
@@ -249,7 +270,14 @@ def paper_force_step(
                 my = mu
             else:
                 mz = mu
-        f, phi, theta = _thrust_direction(mx, my, mz, yaw[i], P[i, PF_FMAX], limit)
+        if have_yt and ytrig[i, 0] == yaw[i]:
+            cy, sy = ytrig[i, 1], ytrig[i, 2]
+        else:
+            cy = math.cos(yaw[i])
+            sy = math.sin(yaw[i])
+            if have_yt:
+                ytrig[i, 0], ytrig[i, 1], ytrig[i, 2] = yaw[i], cy, sy
+        f, phi, theta = _thrust_direction(mx, my, mz, cy, sy, P[i, PF_FMAX], limit, cl)
         out_f[i] = f
         out_eta[i, 0] = phi
         out_eta[i, 1] = theta
@@ -315,13 +343,16 @@ def attitude_step(
     prev_omega: np.ndarray,
     trig: np.ndarray,
     out_tau: np.ndarray,
+    etrig: np.ndarray,
 ) -> bool:
     """AttitudeLoop.step: ESO update (if ``observer`` and dt > 0) with the motor-lagged torque
     that acted, law (36), torque map (35)/exact, clamp. ``PA`` (n, 7) = inertia, tau_max,
     motor τ (see :func:`pack_attitude`); ``k3``, ``k4``, ``k5`` (3,) or (1 | n, 3). ``E`` (2, 5) the
     ESO's discretisation for this dt. ``er_prev`` receives e_r (its old content is used iff
     ``have_er_prev``). ``trig`` (n, 7) a private cache (φ, θ, cφ, sφ, cθ, sθ, tθ) of the last
-    attitude, used for ``prev_eta`` only when its angles match exactly (any content is safe)."""
+    attitude, used for ``prev_eta`` only when its angles match exactly (any content is safe);
+    ``etrig`` (n, 9) or (0, 9) the estimator's, used for ``euler`` on the same terms (see
+    :func:`paper_force_step`)."""
     n = euler.shape[0]
     if not (
         PA.shape[0] == n
@@ -340,6 +371,8 @@ def attitude_step(
         and trig.shape[0] == n
         and trig.shape[1] == 7
         and _ok2(out_tau, n)
+        and etrig.shape[1] == 9
+        and (etrig.shape[0] == n or etrig.shape[0] == 0)
     ):
         return False
     run_obs = observer and dt > 0.0
@@ -360,14 +393,18 @@ def attitude_step(
     tm = np.empty(3)
     lag_tau = math.nan
     a_m = frac = 0.0
+    have_et = etrig.shape[0] == n
     for i in range(n):
         Ix = PA[i, 0]
         Iy = PA[i, 1]
         Iz = PA[i, 2]
-        cphi = math.cos(euler[i, 0])
-        sphi = math.sin(euler[i, 0])
-        cth = math.cos(euler[i, 1])
-        sth = math.sin(euler[i, 1])
+        if have_et and etrig[i, 0] == euler[i, 0] and etrig[i, 1] == euler[i, 1]:
+            cphi, sphi, cth, sth = etrig[i, 3], etrig[i, 4], etrig[i, 5], etrig[i, 6]
+        else:
+            cphi = math.cos(euler[i, 0])
+            sphi = math.sin(euler[i, 0])
+            cth = math.cos(euler[i, 1])
+            sth = math.sin(euler[i, 1])
         tth = math.tan(euler[i, 1])
         p = omega[i, 0]
         q = omega[i, 1]
@@ -518,6 +555,7 @@ def cascade_force_step(
     ev = np.empty(3)
     mu = np.empty(3)
     gz = 9.80665
+    cl = math.cos(limit)
     for i in range(n):
         m = mass[i]
         for j in range(3):
@@ -526,7 +564,9 @@ def cascade_force_step(
             a = gains[1, j] * ev[j] + vi[i, j] - gains[3, j] * (acc[i, j] - acc_d[i, j])
             a = a + acc_d[i, j]
             mu[j] = m * (a + (gz if j == 2 else 0.0))
-        f, phi, theta = _thrust_direction(mu[0], mu[1], mu[2], yaw[i], f_max[i], limit)
+        f, phi, theta = _thrust_direction(
+            mu[0], mu[1], mu[2], math.cos(yaw[i]), math.sin(yaw[i]), f_max[i], limit, cl
+        )
         out_f[i] = f
         out_eta[i, 0] = phi
         out_eta[i, 1] = theta

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from groundstation.core.control import kernels
-from groundstation.core.control.attitude import _NONE1, _NONE2, AttitudeLoop
+from groundstation.core.control.attitude import _NO_TRIG, _NONE1, _NONE2, AttitudeLoop
 from groundstation.core.control.force import ForceObserver, force_control
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.control.thrust_direction import thrust_direction
@@ -94,6 +94,8 @@ class PaperController:
             None if fo is None else fo._motor.tau, self._tilt,
             None if fo is None else fo.W3, fo is not None and fo.mode == "acceleration",
         )  # fmt: skip
+        # the reference yaw's (ψ_d, cos, sin) per drone: a cache of the kernel's, not state
+        self._ytrig = np.full((n, 3), np.nan)
 
     def reset(
         self,
@@ -157,14 +159,15 @@ class PaperController:
                 obs.reset(nav.vel, euler_to_rot(nav.euler)[..., :, 2])
             ok = kernels.paper_force_step(
                 dt, self._fpack, *arrays, yaw, obs._motor.y, obs._f_cmd, obs._v_prev, obs._b_prev,
-                obs.D_hat, f, eta,
+                obs.D_hat, f, eta, _NO_TRIG, self._ytrig,
             )  # fmt: skip
             if ok:
                 self._D_hat = obs.D_hat
         else:
             ok = kernels.paper_force_step(
-                dt, self._fpack, *arrays, yaw, _NONE1, _NONE1, _NONE2, _NONE2, self._D_hat, f, eta
-            )
+                dt, self._fpack, *arrays, yaw, _NONE1, _NONE1, _NONE2, _NONE2, self._D_hat, f, eta,
+                _NO_TRIG, self._ytrig,
+            )  # fmt: skip
         if not ok:
             return None
         return AttitudeCommand(thrust=f, euler=eta)

@@ -27,7 +27,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames, noise
-from groundstation.core.angles import wrap_pi
+from groundstation.core.angles import atan2, wrap_pi
 
 Array = NDArray[np.float64]
 
@@ -63,7 +63,7 @@ def _mocap_kernel(
         quat_m[i, 2] = qw * dy - qx * dz + qy * dw + qz * dx
         quat_m[i, 3] = qw * dz + qx * dy - qy * dx + qz * dw
         mw, mx, my, mz = quat_m[i, 0], quat_m[i, 1], quat_m[i, 2], quat_m[i, 3]
-        yaw_m[i] = math.atan2(2.0 * (mw * mz + mx * my), 1.0 - 2.0 * (my * my + mz * mz))
+        yaw_m[i] = atan2(2.0 * (mw * mz + mx * my), 1.0 - 2.0 * (my * my + mz * mz))
     for j in range(p):
         ok[n + j] = not lost[n + j]
         for k in range(3):
@@ -323,9 +323,9 @@ def _imu_ahrs_kernel(X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, et
         accel[i, 0] = fb0 + ab[i, 0] + r[b + 9] * an
         accel[i, 1] = fb1 + ab[i, 1] + r[b + 10] * an
         accel[i, 2] = fb2 + ab[i, 2] + r[b + 11] * an
-        phi = math.atan2(r21, r22)
+        phi = atan2(r21, r22)
         th = -math.asin(min(1.0, max(-1.0, r20)))
-        psi = math.atan2(r10, r00)
+        psi = atan2(r10, r00)
         eta[i, 0] = phi + off[i, 0] + r[b + 12] * ahn
         eta[i, 1] = th + off[i, 1] + r[b + 13] * ahn
         e = psi + off[i, 2] + r[b + 14] * ahn

@@ -119,9 +119,18 @@ def test_thrust_direction_scalar_kernel() -> None:
     mu[70:80, 2] = np.abs(mu[70:80, 2]) + 40.0  # beyond f_max
     yaw = rng.uniform(-4.0, 4.0, 400)
     for tilt in (np.deg2rad(35.0), np.pi / 2):
+        # just inside and just outside the tilt limit (the kernel tests it by a cosine)
+        ang = tilt * np.where(np.arange(20) % 2 == 0, 1.0 - 1e-7, 1.0 + 1e-7)
+        az = rng.uniform(-np.pi, np.pi, 20)
+        mu[80:100] = 12.0 * np.column_stack(
+            [np.sin(ang) * np.cos(az), np.sin(ang) * np.sin(az), np.cos(ang)]
+        )
         f, eta = thrust_direction(mu, yaw, 20.0, tilt)
+        limit = min(tilt, np.pi / 2)
         for i in range(len(mu)):
-            fi, phi, theta = _thrust_direction(*mu[i], yaw[i], 20.0, min(tilt, np.pi / 2))
+            fi, phi, theta = _thrust_direction(
+                *mu[i], np.cos(yaw[i]), np.sin(yaw[i]), 20.0, limit, np.cos(limit)
+            )
             np.testing.assert_allclose([fi, phi, theta], [f[i], *eta[i, :2]], **TOL)
 
 
