@@ -39,7 +39,7 @@ from groundstation.core.physics.wind import box_profile
 X_POS, X_VEL, X_QUAT, X_OMEGA, X_F, X_TAU, X_ACC, X_CONTACT = 0, 3, 6, 10, 13, 14, 17, 20
 NX = 21
 # drone parameter columns
-P_M, P_J, P_R, P_H, P_FMAX, P_TMAX, P_ALPHA, P_CDA, P_LEN, P_FIXED = (
+P_M, P_J, P_R, P_H, P_FMAX, P_TMAX, P_ALPHA, P_CDA, P_LEN, P_FIXED, P_DTM, P_DTJ = (
     0,
     1,
     4,
@@ -50,14 +50,20 @@ P_M, P_J, P_R, P_H, P_FMAX, P_TMAX, P_ALPHA, P_CDA, P_LEN, P_FIXED = (
     11,
     12,
     13,
+    14,
+    15,
 )
-NP = 14
+NP = 18
+"""P_DTM = dt / m and P_DTJ = dt / J (3): the step's divisions, done once (a division costs
+~4 multiplications' throughput, and the step had 16 per drone)."""
 # payload state columns
 Y_POS, Y_VEL, Y_ACC, Y_CONTACT = 0, 3, 6, 9
 NY = 10
 # payload parameter columns
-Q_M, Q_CDA, Q_R = 0, 1, 2
-NQ = 3
+Q_M, Q_CDA, Q_R, Q_DTM = 0, 1, 2, 3
+NQ = 4
+# the quaternion step's Taylor coefficients, as multiplications
+_I6, _I12, _I20, _I30, _I42 = 1.0 / 6.0, 1.0 / 12.0, 1.0 / 20.0, 1.0 / 30.0, 1.0 / 42.0
 # scalars
 S_DT, S_G, S_RHO, S_K, S_C, S_FLOOR, S_CEIL, S_MU, S_CRASH, S_T, S_SLACK = range(11)
 NS = 11
@@ -184,6 +190,7 @@ def _island_steps(
     mu = S[S_MU]
     crash = S[S_CRASH]
     pf = np.zeros((npay, 3))
+    idt = 1.0 / dt
     c_ceil = nb
     c_floor = nb + 1
     c_drone = nb + 2
@@ -218,7 +225,8 @@ def _island_steps(
                 d = math.sqrt(dx * dx + dy * dy + dz * dz)
                 T = 0.0
                 if d > P[i, P_LEN] and d > 0.0:
-                    qx, qy, qz = dx / d, dy / d, dz / d
+                    idd = 1.0 / d
+                    qx, qy, qz = dx * idd, dy * idd, dz * idd
                     ddot = (
                         (Y[j, 3] - X[i, 3]) * qx
                         + (Y[j, 4] - X[i, 4]) * qy
@@ -307,9 +315,10 @@ def _island_steps(
                 uy = 2.0 * (qy * qz - qw * qx)
                 uz = 1.0 - 2.0 * (qx * qx + qy * qy)
                 v0x, v0y, v0z = X[i, 3], X[i, 4], X[i, 5]
-                vx = v0x + (f * ux + dforce[i, 0]) / m * dt
-                vy = v0y + (f * uy + dforce[i, 1]) / m * dt
-                vz = v0z + (f * uz + dforce[i, 2]) / m * dt
+                hm = P[i, P_DTM]
+                vx = v0x + (f * ux + dforce[i, 0]) * hm
+                vy = v0y + (f * uy + dforce[i, 1]) * hm
+                vz = v0z + (f * uz + dforce[i, 2]) * hm
                 half = 0.5 * P[i, P_H]
                 hit, v_in, vx, vy, vz = _floor_contact(vx, vy, vz, X[i, 2], half, floor, mu, dt)
                 if hit:
@@ -336,9 +345,9 @@ def _island_steps(
                     coll[i, c_floor] = 1
                 else:
                     coll[i, c_floor] = 0
-                X[i, X_ACC] = (vx - v0x) / dt
-                X[i, X_ACC + 1] = (vy - v0y) / dt
-                X[i, X_ACC + 2] = (vz - v0z) / dt
+                X[i, X_ACC] = (vx - v0x) * idt
+                X[i, X_ACC + 1] = (vy - v0y) * idt
+                X[i, X_ACC + 2] = (vz - v0z) * idt
                 X[i, 3], X[i, 4], X[i, 5] = vx, vy, vz
                 X[i, 0] += vx * dt
                 X[i, 1] += vy * dt
@@ -357,17 +366,17 @@ def _island_steps(
                     X[i, 10] = X[i, 11] = X[i, 12] = 0.0
                 else:
                     X[i, X_CONTACT] = 0.0
-                    p_ += dt * (X[i, X_TAU] - (Jz - Jy) * q_ * r_) / Jx
-                    q_ += dt * (X[i, X_TAU + 1] - (Jx - Jz) * r_ * p_) / Jy
-                    r_ += dt * (X[i, X_TAU + 2] - (Jy - Jx) * p_ * q_) / Jz
+                    p_ += (X[i, X_TAU] - (Jz - Jy) * q_ * r_) * P[i, P_DTJ]
+                    q_ += (X[i, X_TAU + 1] - (Jx - Jz) * r_ * p_) * P[i, P_DTJ + 1]
+                    r_ += (X[i, X_TAU + 2] - (Jy - Jx) * p_ * q_) * P[i, P_DTJ + 2]
                     X[i, 10], X[i, 11], X[i, 12] = p_, q_, r_
                     wn = math.sqrt(p_ * p_ + q_ * q_ + r_ * r_)
                     if wn > 1e-12:
                         h = 0.5 * wn * dt
                         if h < 0.02:  # Taylor to h⁶: exact to rounding, no sin/cos calls
                             h2 = h * h
-                            s = 0.5 * dt * (1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0)))
-                            cw = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0))
+                            s = 0.5 * dt * (1.0 - h2 * _I6 * (1.0 - h2 * _I20 * (1.0 - h2 * _I42)))
+                            cw = 1.0 - h2 * 0.5 * (1.0 - h2 * _I12 * (1.0 - h2 * _I30))
                         else:
                             s = math.sin(h) / wn
                             cw = math.cos(h)
@@ -376,8 +385,8 @@ def _island_steps(
                         nx = qw * dx_ + qx * dw + qy * dz_ - qz * dy_
                         ny = qw * dy_ - qx * dz_ + qy * dw + qz * dx_
                         nz = qw * dz_ + qx * dy_ - qy * dx_ + qz * dw
-                        nn = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-                        X[i, 6], X[i, 7], X[i, 8], X[i, 9] = nw / nn, nx / nn, ny / nn, nz / nn
+                        inn = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+                        X[i, 6], X[i, 7], X[i, 8], X[i, 9] = nw * inn, nx * inn, ny * inn, nz * inn
             # --- payloads -----------------------------------------------------------------------
             for j in range(p0, p1):
                 m = Q[j, Q_M]
@@ -400,9 +409,10 @@ def _island_steps(
                 rz = Y[j, 5] - w2
                 kd = -0.5 * rho * Q[j, Q_CDA] * math.sqrt(rx * rx + ry * ry + rz * rz)
                 v0x, v0y, v0z = Y[j, 3], Y[j, 4], Y[j, 5]
-                vx = v0x + (pf[j, 0] + kd * rx) / m * dt
-                vy = v0y + (pf[j, 1] + kd * ry) / m * dt
-                vz = v0z + (pf[j, 2] + kd * rz - m * g) / m * dt
+                hm = Q[j, Q_DTM]
+                vx = v0x + (pf[j, 0] + kd * rx) * hm
+                vy = v0y + (pf[j, 1] + kd * ry) * hm
+                vz = v0z + (pf[j, 2] + kd * rz - m * g) * hm
                 hit, v_in, vx, vy, vz = _floor_contact(
                     vx, vy, vz, Y[j, 2], Q[j, Q_R], floor, mu, dt
                 )
@@ -427,9 +437,9 @@ def _island_steps(
                     coll[row, c_floor] = 1
                 else:
                     coll[row, c_floor] = 0
-                Y[j, Y_ACC] = (vx - v0x) / dt
-                Y[j, Y_ACC + 1] = (vy - v0y) / dt
-                Y[j, Y_ACC + 2] = (vz - v0z) / dt
+                Y[j, Y_ACC] = (vx - v0x) * idt
+                Y[j, Y_ACC + 1] = (vy - v0y) * idt
+                Y[j, Y_ACC + 2] = (vz - v0z) * idt
                 Y[j, 3], Y[j, 4], Y[j, 5] = vx, vy, vz
                 Y[j, 0] += vx * dt
                 Y[j, 1] += vy * dt

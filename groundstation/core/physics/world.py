@@ -145,11 +145,14 @@ class World:
         P[:, K.P_ALPHA] = 1.0 - np.exp(-self.dt / np.maximum(team.motor_tau, 1e-9))
         P[:, K.P_CDA] = team.drag_area
         P[:, K.P_LEN] = team.cable_length
+        P[:, K.P_DTM] = self.dt / team.mass
+        P[:, K.P_DTJ : K.P_DTJ + 3] = self.dt / team.inertia
         self._P = P
         Q = np.zeros((p, K.NQ))
         Q[:, K.Q_M] = team.payload_mass
         Q[:, K.Q_CDA] = team.payload_drag_area
         Q[:, K.Q_R] = team.payload_radius
+        Q[:, K.Q_DTM] = self.dt / team.payload_mass
         self._Q = Q
         self._pof = np.ascontiguousarray(team.payload_of, dtype=np.int64)
         self._pairs = _team_pairs(self._pof)
