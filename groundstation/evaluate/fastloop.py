@@ -65,7 +65,7 @@ def _rows(a, N, d0, d1):
 @njit(cache=True, nogil=True)
 def _fs(
     d0, d1, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head,
-    t_new, rp, rv, ra, fdt, adt, E, have_prev, steps,
+    t_new, rp, rv, ra, tp, tv, ta, fdt, adt, E, have_prev, steps,
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
@@ -102,6 +102,14 @@ def _fs(
     if do_predict:  # this range's IMU/AHRS deviates, from each drone's own stream
         fill_normals(gst, r, d0, d1, 15, zkn, zwn, zfn)
     r = r[15 * d0 : 15 * d1]
+    if tp.shape[0] > 0:  # a batched world's references: the team's, tiled (drone i: row i % n1)
+        n1 = tp.shape[0]
+        for i in range(d0, d1):
+            j = i % n1
+            for k in range(3):
+                rp[i, k] = tp[j, k]
+                rv[i, k] = tv[j, k]
+                ra[i, k] = ta[j, k]
     rp, rv, ra, ryaw = rp[d0:d1], rv[d0:d1], ra[d0:d1], ryaw[d0:d1]
     gb, ab, off = gb[d0:d1], ab[d0:d1], off[d0:d1]
     x, P, yaw, acc, euler, omega = (
@@ -197,7 +205,7 @@ def _fs(
 @njit(cache=True, nogil=True)
 def _tick(
     do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
-    rp, rv, ra, fdt, adt, E, have_prev, steps,
+    rp, rv, ra, tp, tv, ta, fdt, adt, E, have_prev, steps,
     # static from here on (the modules' state arrays; constants and own buffers in K)
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
@@ -221,11 +229,11 @@ def _tick(
     """
     n = PK._v2(F, L, PK.L_X).shape[0]
     ok = _fs(
-        0, n, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt,
-        head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb, ab, off, x, P,
+        0, n, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head,
+        t_new, rp, rv, ra, tp, tv, ta, fdt, adt, E, have_prev, steps, ctl, K, KL, gb, ab, off, x, P,
         yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd, v_prev, b_prev, D_hat,
-        cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd, der, prev_eta, prev_omega,
-        trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
+        cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd, der, prev_eta, prev_omega, trig,
+        vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
     )  # fmt: skip
     if not ok:
         return -1
@@ -237,7 +245,7 @@ def _tick(
 @njit(cache=True, nogil=True, parallel=True)
 def _tick_parallel(
     do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt, head, t_new,
-    rp, rv, ra, fdt, adt, E, have_prev, steps,
+    rp, rv, ra, tp, tv, ta, fdt, adt, E, have_prev, steps,
     ctl, K, KL, gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw,
     motor_y, f_cmd, v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y,
     tau_cmd, der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig, ytrig,
@@ -280,9 +288,9 @@ def _tick_parallel(
         d1 = isl[c1 - 1, 1]
         if d1 > d0:
             ok = _fs(
-                d0, d1, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r,
-                sq, pdt, head, t_new, rp, rv, ra, fdt, adt, E, have_prev, steps, ctl, K, KL, gb,
-                ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd,
+                d0, d1, do_predict, do_mocap, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq,
+                pdt, head, t_new, rp, rv, ra, tp, tv, ta, fdt, adt, E, have_prev, steps, ctl, K, KL,
+                gb, ab, off, x, P, yaw, acc, euler, omega, bt, bx, bP, byaw, ryaw, motor_y, f_cmd,
                 v_prev, b_prev, D_hat, cutoff, exact, observer, obs_x, obs_y, amotor_y, tau_cmd,
                 der, prev_eta, prev_omega, trig, vi, ri, F, IB, C, L, gst, zkn, zwn, zfn, etrig,
                 ytrig,
@@ -315,6 +323,7 @@ _Z3 = np.zeros((0, 3, 2))
 _ZE = np.zeros((2, 5))
 _ZG = np.zeros((1, 3))
 _ZB = np.zeros(0, dtype=np.bool_)
+_NO_REF = (_Z2, _Z2, _Z2)
 
 
 def supports(controller: Any, nav_src: TeamNavigation) -> bool:
@@ -503,9 +512,14 @@ class FlightComputer:
         armed: bool,
         ref: Any,
         steps: int = 0,
+        team_ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """One loop tick at runner time ``t`` (see the class docstring), then ``steps`` physics
-        steps of the world with the new commands held (as ``World.step``)."""
+        steps of the world with the new commands held (as ``World.step``).
+
+        ``team_ref``: (pos, vel, acc) (n1, 3) of one team, for a batched world of n / n1 teams:
+        the kernel first writes them, tiled, into ``ref.pos``, ``ref.vel``, ``ref.acc`` (each
+        thread its own rows), instead of the caller broadcasting them."""
         ns = self.nav_src
         su, est, w = ns.sensors, ns._estimator, ns.world
         X = w._X
@@ -552,8 +566,8 @@ class FlightComputer:
             mz, myaw, mvalid, mt = mc.drone_pos, mc.yaw, mc.drone_valid, float(mc.t)
         rc = self._kernel(
             do_predict, mc is not None, mz, myaw, mvalid, mt, do_force, do_att, armed, r, sq, pdt,
-            head, t_new, ref.pos, ref.vel, ref.acc, fdt, adt, self._eso(adt) if do_att else _ZE,
-            self._have_prev, steps,
+            head, t_new, ref.pos, ref.vel, ref.acc, *(team_ref or _NO_REF), fdt, adt,
+            self._eso(adt) if do_att else _ZE, self._have_prev, steps,
             *self._static,
         )  # fmt: skip
         if rc < 0:
@@ -621,7 +635,7 @@ def warm_up(team: Any) -> None:
         fc = FlightComputer(ctl, nav)
         for j in range(3):  # the first is a mocap tick (prediction outside), then plain ticks
             dt = 0.0025 if j else 0.0
-            fc.tick(0.0025 * j, True, dt, True, dt, True, ref, 2)
+            fc.tick(0.0025 * j, True, dt, True, dt, True, ref, 2, (ref.pos, ref.vel, ref.acc))
         step_world(world, fc.thrust, fc.torque, 1)
         rec = runner.LogRecorder(2, n, 1, list(range(n)))
         logw = runner._FastLogWriter(runner._LogWriter(rec, world, ctl, n), fc)

@@ -156,6 +156,7 @@ def run_mission(
             # parts: the world's before the tick's physics, the flight software's after it.
             flog = _FastLogWriter(logw, fc)
             ref_now: Reference = ref
+            team_ref: tuple | None = None
             while k < total_steps:
                 t = k * dt
                 do_force = k >= next_force
@@ -172,8 +173,12 @@ def run_mission(
                 if do_force:
                     if armed and t >= plan.duration:
                         armed = False  # the plan is over: motors off on the floor
+                    team_ref = None
                     if armed:
-                        ref_now = refs.at(j_force)
+                        if B > 1:  # the kernel tiles the team's references into the buffers
+                            ref_now, team_ref = refs.buffers, refs.team(j_force)
+                        else:
+                            ref_now = refs.at(j_force)
                     fdt = t - last_force_t if j_force else 0.0
                     last_force_t = t
                     j_force += 1
@@ -186,7 +191,8 @@ def run_mission(
                 nxt = min(next_force, next_att, total_steps, (k // per_log + 1) * per_log)
                 steps = max(1, nxt - k)
                 if do_force or do_att:
-                    fc.tick(t, do_force, fdt, do_att, adt, armed, ref_now, steps)
+                    fc.tick(t, do_force, fdt, do_att, adt, armed, ref_now, steps, team_ref)
+                    team_ref = None
                 if row >= 0:
                     flog.record_fc(row, t, ref_now)
                 if not (do_force or do_att):
@@ -311,6 +317,21 @@ class _RefTicks:
         ks = np.ceil(js * self.per_force - 1e-9)
         self._P, self._V, self._A = self.plan.sample_many(ks * self.dt)
         self.base, self.size = j, self.CHUNK
+
+    @property
+    def buffers(self) -> Reference:
+        """B > 1: the (B n, 3) buffers of :meth:`at` as they are (FlightComputer.tick fills
+        them from :meth:`team`)."""
+        b = self._buf
+        return Reference(pos=b[0], vel=b[1], acc=b[2], yaw=self.yaw)
+
+    def team(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One team's (pos, vel, acc) at force tick j: what :meth:`at` tiles (views)."""
+        i = j - self.base
+        if not 0 <= i < self.size:
+            self._fill(j)
+            i = 0
+        return self._P[i], self._V[i], self._A[i]
 
     def at(self, j: int) -> Reference:
         i = j - self.base

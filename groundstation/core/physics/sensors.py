@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames, noise
 from groundstation.core.angles import atan2, wrap_pi
+from groundstation.core.physics._kernel import _I6, _I12, _I20, _I30, _I42
 
 Array = NDArray[np.float64]
 
@@ -54,8 +55,14 @@ def _mocap_kernel(
             pos_m[i, k] = pos[i, k] + r[6 * i + k] * sp
         vx, vy, vz = r[6 * i + 3] * sa, r[6 * i + 4] * sa, r[6 * i + 5] * sa
         ang = math.sqrt(vx * vx + vy * vy + vz * vz)
-        dw = math.cos(0.5 * ang)
-        sk = math.sin(0.5 * ang) / ang if ang > 1e-15 else 0.5
+        h = 0.5 * ang
+        if h < 0.02:  # Taylor to h⁶ (the physics' quaternion step): exact to rounding
+            h2 = h * h
+            dw = 1.0 - h2 * 0.5 * (1.0 - h2 * _I12 * (1.0 - h2 * _I30))
+            sk = 0.5 * (1.0 - h2 * _I6 * (1.0 - h2 * _I20 * (1.0 - h2 * _I42)))
+        else:
+            dw = math.cos(h)
+            sk = math.sin(h) / ang
         dx, dy, dz = vx * sk, vy * sk, vz * sk
         qw, qx, qy, qz = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
         quat_m[i, 0] = qw * dw - qx * dx - qy * dy - qz * dz
