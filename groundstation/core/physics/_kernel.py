@@ -23,16 +23,16 @@ from __future__ import annotations
 import math
 import os
 
-# The parallel kernels' threads sleep at the end of a parallel region instead of spinning: on a
-# loaded machine (a test run, a second simulator) spinning threads fight the others for the
-# cores and a parallel step can run slower than a serial one; sleeping costs ~10% when idle
-# (bench/bench_physics.py). Read by OpenMP when numba's threading layer starts; a user's own
-# setting wins.
+# When the parallel kernels run on OpenMP (no TBB, see _threads), its threads sleep at the end
+# of a parallel region instead of spinning: on a loaded machine (a test run, a second simulator)
+# spinning threads fight the others for the cores and a parallel step ran 10x slower than a
+# serial one. Read by OpenMP when numba's threading layer starts; a user's own setting wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 from numba import njit, prange
 
+from groundstation.core.physics import _threads  # noqa: F401  (TBB when installed)
 from groundstation.core.physics.wind import box_profile
 
 # drone state columns

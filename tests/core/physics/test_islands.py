@@ -1,6 +1,11 @@
 """The physics kernel's islands: a batched world steps its teams independently, serially or on
 numba's threads, with the same result bit for bit and the same events in the same order."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -100,3 +105,24 @@ def test_thrust_hover_sanity_in_parallel():
     w.reset(np.tile(BASE[:, :2], (12, 1)))
     w.step(np.full(w.n, (0.8 + 0.1) * G * 1.3), np.zeros((w.n, 3)), 1500)
     assert np.all(w.payload_pos[:, 2] > 0.2)  # every team lifted its own payload
+
+
+def test_parallel_kernels_run_on_tbb_when_installed():
+    """The tbb wheel's library is not on the loader's path; core.physics._threads loads it so
+    numba's TBB layer is the one that runs (OpenMP's sleeping threads cost ~40% here)."""
+    if not Path(sys.prefix, "lib", "libtbb.so.12").exists():
+        pytest.skip("tbb is not installed (it is a Linux x86-64 dependency)")
+    code = (
+        "import numpy as np, numba\n"
+        "from groundstation.core.physics.world import World\n"
+        "from groundstation.core.vehicle import paper_team\n"
+        "w = World(paper_team(3).tiled(2), parallel=True)\n"
+        "w.step(np.zeros(6), np.zeros((6, 3)), 2)\n"
+        "print(numba.threading_layer())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "tbb"
