@@ -60,13 +60,20 @@ async def _scenario() -> dict:
         assert await _wait(lambda: any(a.code is c.CommandCode.START_CONTROL for a in acks), 3.0)
         await asyncio.sleep(3.0)
         # bad input on the setpoint key: malformed, truncated, wrong version, replayed, older
+        bad_version = bytearray(sp_st.encode(c.Setpoint(target)))
+        bad_version[2] = 9
+        for blob in (bytes(40), sp_st.encode(c.Setpoint(target))[:-3], bytes(bad_version)):
+            hub.publish(k.setpoint_key("t", 2), blob)
+            # paced: zenoh's default congestion control drops from a burst on a busy machine
+            # (CI once lost the third of six back-to-back puts); the filter is under test here
+            await asyncio.sleep(0.02)
+        # back to back, encoded just now: the copy must follow its original before the
+        # setpoint stream's next message makes both merely old
         good = sp_st.encode(c.Setpoint(target, t=0.0))
         older = c.encode(
             c.Setpoint((5.0, 5.0, 5.0), t=0.0), src=0, seq=1, stamp_ns=c.time.time_ns()
         )
-        bad_version = bytearray(sp_st.encode(c.Setpoint(target)))
-        bad_version[2] = 9
-        for blob in (bytes(40), good[:-3], bytes(bad_version), good, good, older):
+        for blob in (good, good, older):
             hub.publish(k.setpoint_key("t", 2), blob)
         await asyncio.sleep(0.5)
         out["track"] = [t for t in tel[-20:]]
