@@ -43,6 +43,14 @@ def _imu_predict(
     omega[:] = gyro
 
 
+def buffer_slots(latency: float, update_hz: float) -> int:
+    """Predictions the estimator keeps: the mocap latency and 20 ms to spare at ``update_hz``
+    predictions a second, + 4. The fix then always finds its slot, and a batched world's buffer
+    stays small (16 slots at 400 Hz with 10 ms latency: 14 MB for 3000 drones, where one slot
+    per 1 kHz physics step gave 34 slots, 30 MB)."""
+    return int(np.ceil((latency + 0.02) * update_hz)) + 4
+
+
 class TeamNavigation:
     """Sensors + estimator for every drone of a world; ``update(t)`` → NavState."""
 
@@ -53,7 +61,10 @@ class TeamNavigation:
         seed: int = 0,
         perfect: bool = False,
         fused: bool = True,
+        update_hz: float | None = None,
     ) -> None:
+        """``update_hz``: the most often ``update`` will be called (the controller's fastest
+        loop), which sizes the estimator's latency buffer; None: once per physics step."""
         self.world = world
         self.perfect = perfect
         self.fused = fused
@@ -64,11 +75,8 @@ class TeamNavigation:
         if not perfect:
             from groundstation.core.estimation import NavEstimator, NavEstimatorConfig
 
-            # The latency buffer spans the mocap latency with 20 ms to spare even at one
-            # prediction per physics step: the fix always finds its slot, and a batched world's
-            # buffers stay small enough for the caches (128 slots of 900 drones are 33 MB).
             latency = float(self.sensors.mocap.config.latency)
-            slots = int(np.ceil((latency + 0.02) / world.dt)) + 4
+            slots = buffer_slots(latency, update_hz or 1.0 / world.dt)
             self._estimator = NavEstimator(n, NavEstimatorConfig(buffer=slots))
             self._estimator.reset(world.drone_pos, yaw=world.drone_euler[:, 2])
         self._gyro = np.empty((n, 3))
@@ -134,4 +142,4 @@ class TeamNavigation:
         return est.nav()
 
 
-__all__ = ["TeamNavigation"]
+__all__ = ["TeamNavigation", "buffer_slots"]

@@ -117,7 +117,13 @@ def run_mission(
     payload0 = np.tile(np.array(plan.payload_start, dtype=float).reshape(1, 3), (B, 1))
     payload0[:, 2] = world.env.floor_z + team.payload_radius
     world.reset(ref0.pos[:, :2], yaw=ref0.yaw, payload_pos=payload0)
-    nav_src = TeamNavigation(world, mission, seed=cfg.seed, perfect=cfg.perfect_navigation)
+    nav_src = TeamNavigation(
+        world,
+        mission,
+        seed=cfg.seed,
+        perfect=cfg.perfect_navigation,
+        update_hz=max(controller.force_rate_hz, controller.attitude_rate_hz),
+    )
 
     dt = cfg.dt
     total_s = plan.duration + cfg.settle_after_s

@@ -103,3 +103,20 @@ def test_parallel_batched_run_equals_serial_bit_for_bit(controller: str) -> None
     assert np.abs(final[0]).max() > 0.5
     np.testing.assert_array_equal(final[0], final[1])
     _assert_same(*runs)
+
+
+def test_latency_buffer_sized_by_the_loop_rate_changes_nothing(monkeypatch):
+    """The estimator keeps 16 predictions at 400 Hz (10 ms mocap latency), not 34 (one per
+    physics step): every fix still finds its slot, so the flight is the same bit for bit."""
+    from groundstation.evaluate import estimator
+
+    mission = load_mission(EXP1.parent / "paper_exp2_wind.yaml")
+    cfg = RunConfig(stop_after_s=10.0, teams=2)
+    small = run_mission(mission, cfg)
+    assert small.extra["final_state"].size > 0
+    latency = mission.sensor_config().mocap.latency
+    assert estimator.buffer_slots(latency, 400.0) < estimator.buffer_slots(latency, 1000.0)
+    monkeypatch.setattr(estimator, "buffer_slots", lambda lat, hz: 34)
+    big = run_mission(mission, cfg)
+    np.testing.assert_array_equal(small.extra["final_state"], big.extra["final_state"])
+    np.testing.assert_array_equal(small.log.est_pos, big.log.est_pos)
