@@ -1,5 +1,5 @@
-"""Angle helpers for compiled kernels: wrapping (the numpy version is :func:`frames.wrap_angle`)
-and a faster ``atan2``."""
+"""Angle helpers for compiled kernels: wrapping (the numpy version is :func:`frames.wrap_angle`),
+a faster ``atan2``, and cos/sinc of small angles."""
 
 from __future__ import annotations
 
@@ -32,4 +32,18 @@ def atan2(y: float, x: float) -> float:
     return math.atan2(y, x)
 
 
-__all__ = ["atan2", "wrap_pi"]
+_I6, _I12, _I20, _I30, _I42 = 1.0 / 6.0, 1.0 / 12.0, 1.0 / 20.0, 1.0 / 30.0, 1.0 / 42.0
+
+
+@njit(cache=True)
+def cos_sinc_small(h: float) -> tuple[float, float]:
+    """(cos h, sin h / h) by their Taylor series to h⁶, with no libm call: equal to math's to
+    rounding for |h| < 0.02 (the next terms are below 1e-18). For the half-angle of a small
+    rotation (the physics' quaternion step, the mocap's attitude noise)."""
+    h2 = h * h
+    c = 1.0 - h2 * 0.5 * (1.0 - h2 * _I12 * (1.0 - h2 * _I30))
+    sc = 1.0 - h2 * _I6 * (1.0 - h2 * _I20 * (1.0 - h2 * _I42))
+    return c, sc
+
+
+__all__ = ["atan2", "cos_sinc_small", "wrap_pi"]

@@ -162,9 +162,9 @@ def run_mission(
             # parts: the world's before the tick's physics, the flight software's after it.
             flog = _FastLogWriter(logw, fc)
             ref_now: Reference = ref
-            team_ref: tuple | None = None
             while k < total_steps:
                 t = k * dt
+                team_ref = None  # a force tick's team references, tiled by the kernel
                 do_force = k >= next_force
                 do_att = k >= next_att
                 row = flog.record_world() if k % per_log == 0 else -1
@@ -179,7 +179,6 @@ def run_mission(
                 if do_force:
                     if armed and t >= plan.duration:
                         armed = False  # the plan is over: motors off on the floor
-                    team_ref = None
                     if armed:
                         if B > 1:  # the kernel tiles the team's references into the buffers
                             ref_now, team_ref = refs.buffers, refs.team(j_force)
@@ -198,7 +197,6 @@ def run_mission(
                 steps = max(1, nxt - k)
                 if do_force or do_att:
                     fc.tick(t, do_force, fdt, do_att, adt, armed, ref_now, steps, team_ref)
-                    team_ref = None
                 if row >= 0:
                     flog.record_fc(row, t, ref_now)
                 if not (do_force or do_att):
@@ -340,16 +338,13 @@ class _RefTicks:
         return self._P[i], self._V[i], self._A[i]
 
     def at(self, j: int) -> Reference:
-        i = j - self.base
-        if not 0 <= i < self.size:
-            self._fill(j)
-            i = 0
+        pva = self.team(j)
         if self.B == 1:
-            return Reference(pos=self._P[i], vel=self._V[i], acc=self._A[i], yaw=self.yaw)
+            return Reference(pos=pva[0], vel=pva[1], acc=pva[2], yaw=self.yaw)
         n1 = self.plan.n
-        for buf, src in zip(self._buf, (self._P, self._V, self._A), strict=True):
-            buf.reshape(self.B, n1, 3)[:] = src[i]
-        return Reference(pos=self._buf[0], vel=self._buf[1], acc=self._buf[2], yaw=self.yaw)
+        for buf, src in zip(self._buf, pva, strict=True):
+            buf.reshape(self.B, n1, 3)[:] = src
+        return self.buffers
 
 
 @njit(cache=True)

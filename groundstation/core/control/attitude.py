@@ -46,8 +46,7 @@ _NONE1 = np.zeros(0)
 _NONE2 = np.zeros((0, 3))
 _NONE3 = np.zeros((0, 3, 2))
 _NONE_E = np.zeros((2, 5))
-_NO_TRIG = np.zeros((0, 9))
-"""No estimator trig cache (the kernels then compute their sines and cosines)."""
+_NO_TRIG = np.zeros((0, 9))  # no estimator trig cache: the kernels compute their sines, cosines
 """Placeholders for the kernels' unused arguments."""
 
 

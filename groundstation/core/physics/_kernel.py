@@ -32,6 +32,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np
 from numba import njit, prange
 
+from groundstation.core.angles import cos_sinc_small
 from groundstation.core.physics import _threads  # noqa: F401  (TBB when installed)
 from groundstation.core.physics.wind import box_profile
 
@@ -62,8 +63,6 @@ NY = 10
 # payload parameter columns
 Q_M, Q_CDA, Q_R, Q_DTM = 0, 1, 2, 3
 NQ = 4
-# the quaternion step's Taylor coefficients, as multiplications
-_I6, _I12, _I20, _I30, _I42 = 1.0 / 6.0, 1.0 / 12.0, 1.0 / 20.0, 1.0 / 30.0, 1.0 / 42.0
 # scalars
 S_DT, S_G, S_RHO, S_K, S_C, S_FLOOR, S_CEIL, S_MU, S_CRASH, S_T, S_SLACK = range(11)
 NS = 11
@@ -374,9 +373,8 @@ def _island_steps(
                     if wn > 1e-12:
                         h = 0.5 * wn * dt
                         if h < 0.02:  # Taylor to h⁶: exact to rounding, no sin/cos calls
-                            h2 = h * h
-                            s = 0.5 * dt * (1.0 - h2 * _I6 * (1.0 - h2 * _I20 * (1.0 - h2 * _I42)))
-                            cw = 1.0 - h2 * 0.5 * (1.0 - h2 * _I12 * (1.0 - h2 * _I30))
+                            cw, sc = cos_sinc_small(h)
+                            s = 0.5 * dt * sc
                         else:
                             s = math.sin(h) / wn
                             cw = math.cos(h)

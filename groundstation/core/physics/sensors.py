@@ -27,8 +27,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames, noise
-from groundstation.core.angles import atan2, wrap_pi
-from groundstation.core.physics._kernel import _I6, _I12, _I20, _I30, _I42
+from groundstation.core.angles import atan2, cos_sinc_small, wrap_pi
 
 Array = NDArray[np.float64]
 
@@ -56,10 +55,9 @@ def _mocap_kernel(
         vx, vy, vz = r[6 * i + 3] * sa, r[6 * i + 4] * sa, r[6 * i + 5] * sa
         ang = math.sqrt(vx * vx + vy * vy + vz * vz)
         h = 0.5 * ang
-        if h < 0.02:  # Taylor to h⁶ (the physics' quaternion step): exact to rounding
-            h2 = h * h
-            dw = 1.0 - h2 * 0.5 * (1.0 - h2 * _I12 * (1.0 - h2 * _I30))
-            sk = 0.5 * (1.0 - h2 * _I6 * (1.0 - h2 * _I20 * (1.0 - h2 * _I42)))
+        if h < 0.02:  # Taylor to h⁶ (as the physics' quaternion step): exact to rounding
+            dw, sc = cos_sinc_small(h)
+            sk = 0.5 * sc
         else:
             dw = math.cos(h)
             sk = math.sin(h) / ang

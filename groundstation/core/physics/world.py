@@ -86,7 +86,8 @@ def _team_pairs(payload_of: NDArray[np.int64]) -> NDArray[np.int64]:
 
 PARALLEL_MIN_DRONES = 128
 """Drones from which ``World(parallel=None)`` steps its islands on threads. Waking the other
-thread costs ~50 µs per parallel region on the 2-vCPU reference machine, and two threads give
+thread cost ~50 µs per parallel region on the 2-vCPU reference machine (OpenMP, measured before
+the TBB layer, which wakes faster: the break-even is likely lower now), and two threads give
 1.46x one (bench/bench_cores.py): the fast loop (~1.1 µs per drone and tick) breaks even near
 140 drones (BENCHMARKS.md). A world stepped alone for a few steps per call gains later still."""
 
@@ -125,8 +126,7 @@ class World:
         """``parallel``: step the independent islands (a payload and its drones; in a batched
         world, the teams) on numba's threads; the same result bit for bit either way. None:
         when there are at least 2 islands and PARALLEL_MIN_DRONES drones (below that waking the
-        threads costs
-        more than they save)."""
+        threads costs more than they save)."""
         self.team = team
         self.env = env or Environment()
         self.wind_config = wind or WindConfig()
