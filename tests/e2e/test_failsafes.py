@@ -125,7 +125,17 @@ async def _airborne(st: Station, procs: Procs) -> asyncio.Task:
 
 
 def _truth_since(st: Station, w_ns: int) -> np.ndarray:
-    return np.array([[t * 1e-9, *tr.rows[0].pos] for t, tr in st.rec.truth if t >= w_ns])
+    """Rows (wall s, x, y, z, simulated vz) of the truth published since ``w_ns``."""
+    return np.array(
+        [[t * 1e-9, *tr.rows[0].pos, tr.rows[0].vel[2]] for t, tr in st.rec.truth if t >= w_ns]
+    )
+
+
+def _fastest_descent(traj: np.ndarray) -> float:
+    """The most negative simulated vertical speed (m/s). Read from the physics' own velocity:
+    differencing positions over their publish stamps reads a burst of truth after a host stall
+    (the real-time SITL catching up) as a fall."""
+    return float(traj[:, 4].min())
 
 
 async def _landed(st: Station, timeout: float) -> bool:
@@ -160,7 +170,7 @@ def test_setpoints_stop_companion_holds_then_lands(rig: Rig, procs: Procs):
             bus.close()
 
     stale_after, land_after, hold, st = run_async(go(), 150)
-    err = np.linalg.norm(hold[:, 1:] - HOLD[0], axis=1)
+    err = np.linalg.norm(hold[:, 1:4] - HOLD[0], axis=1)
     print(f"stale after {stale_after:.2f} s, LAND after {land_after:.2f} s of hold, "
           f"hold error max {100 * err.max():.1f} cm")  # fmt: skip
     assert 0.4 < stale_after < 1.0
@@ -190,12 +200,12 @@ def test_mocap_stops_ekf_failsafe_lands_and_companion_reports(rig: Rig, procs: P
 
     t_land, traj, st = run_async(go(), 150)
     texts = _texts(st)
-    print(f"LAND {t_land:.2f} s after the mocap cut; events {texts}")
+    print(f"LAND {t_land:.2f} s after the mocap cut; fastest descent "
+          f"{_fastest_descent(traj):.2f} m/s; events {texts}")  # fmt: skip
     assert t_land < 1.5
     assert any("control stopped" in t for t in texts)  # the companion left the loop to the FC
     assert "MODE_CHANGED" in _codes(st)
-    vz = np.diff(traj[:, 3]) / np.diff(traj[:, 0])
-    assert vz.min() > -1.5, vz.min()  # a controlled descent, not a fall
+    assert _fastest_descent(traj) > -1.5, _fastest_descent(traj)  # a controlled descent
     assert st.truth_pos(1)[2] < 0.1
 
 
@@ -225,9 +235,8 @@ def test_companion_killed_fc_failsafes_land(rig: Rig, procs: Procs):
     assert first_land is not None and first_land < 1.5
     assert not fc.armed
     before = traj[traj[:, 0] < w0 + first_land]
-    assert np.linalg.norm(before[:, 1:] - p0, axis=1).max() < 0.15  # held while failsafes act
-    vz = np.diff(traj[:, 3]) / np.diff(traj[:, 0])
-    assert vz.min() > -1.5
+    assert np.linalg.norm(before[:, 1:4] - p0, axis=1).max() < 0.15  # held while failsafes act
+    assert _fastest_descent(traj) > -1.5, _fastest_descent(traj)
     assert traj[-1, 3] < 0.1
 
 
@@ -310,5 +319,5 @@ def test_companion_killed_guided_timeout_holds_then_gcs_failsafe_lands(
     # may have sent up to a second before the kill.
     assert t_land is not None and 3.9 < t_land < 7.0
     held = traj[traj[:, 0] < w0 + t_land]
-    assert np.linalg.norm(held[:, 1:] - p0, axis=1).max() < 0.10
+    assert np.linalg.norm(held[:, 1:4] - p0, axis=1).max() < 0.10
     assert not fc.armed and traj[-1, 3] < 0.1
