@@ -137,7 +137,9 @@ def _predict_kernel(
 
 @njit(cache=True)
 def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw):
-    """Delayed fix: correct buffered slot k (nearest t_meas) and carry it to every newer slot."""
+    """Delayed fix: correct buffered slot k (nearest t_meas) and carry it to every newer slot:
+    x_m += F(τ_m) K y and P_m −= F(τ_m) K H P_k F(τ_m)ᵀ, the second as the rank-one product
+    (F K)(F Pᵀ_k Hᵀ)ᵀ (26 flops a slot and axis instead of ~70 for the 3×3 products)."""
     B = bt.shape[0]
     k = 0
     best = np.inf
@@ -154,11 +156,13 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
         if bt[m] >= tk:
             newer[nm] = m
             nm += 1
+    # F(τ) of each newer slot, τ after the measurement's: [[1, τ, −τ²/2], [0, 1, −τ], [0, 0, 1]]
+    tau = np.empty(nm)
+    hh = np.empty(nm)
+    for mm in range(nm):
+        tau[mm] = bt[newer[mm]] - tk
+        hh[mm] = -0.5 * tau[mm] * tau[mm]
     n = x.shape[0]
-    Kv = np.empty(3)
-    Pr = np.empty(3)
-    KHP = np.empty((3, 3))
-    FM = np.empty((3, 3))
     for i in range(n):
         if ok[i]:
             for a in range(3):
@@ -166,32 +170,32 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
                 y = z[i, a] - bx[k, i, a, 0]
                 if abs(y) > gate * math.sqrt(S):
                     continue
-                for j in range(3):
-                    Kv[j] = bP[k, i, a, j, 0] / S
-                    Pr[j] = bP[k, i, a, 0, j]
-                for j in range(3):
-                    for c in range(3):
-                        KHP[j, c] = Kv[j] * Pr[c]
+                # K = P Hᵀ / S (column 0 of P), and the correction K H P = K Pr with Pr = row 0
+                k0, k1, k2 = bP[k, i, a, 0, 0] / S, bP[k, i, a, 1, 0] / S, bP[k, i, a, 2, 0] / S
+                p0, p1, p2 = bP[k, i, a, 0, 0], bP[k, i, a, 0, 1], bP[k, i, a, 0, 2]
+                d0, d1, d2 = k0 * y, k1 * y, k2 * y
                 for mm in range(nm):
                     m = newer[mm]
-                    tau = bt[m] - tk
-                    # F δ with δ = K y
-                    d0, d1, d2 = Kv[0] * y, Kv[1] * y, Kv[2] * y
-                    bx[m, i, a, 0] += d0 + tau * d1 - 0.5 * tau * tau * d2
-                    bx[m, i, a, 1] += d1 - tau * d2
+                    t1 = tau[mm]
+                    t2 = hh[mm]
+                    # x ← x + F δ, δ = K y
+                    bx[m, i, a, 0] += d0 + t1 * d1 + t2 * d2
+                    bx[m, i, a, 1] += d1 - t1 * d2
                     bx[m, i, a, 2] += d2
-                    # F KHP Fᵀ
-                    for j in range(3):
-                        FM[0, j] = KHP[0, j] + tau * KHP[1, j] - 0.5 * tau * tau * KHP[2, j]
-                        FM[1, j] = KHP[1, j] - tau * KHP[2, j]
-                        FM[2, j] = KHP[2, j]
-                    for j in range(3):
-                        c0 = FM[j, 0] + tau * FM[j, 1] - 0.5 * tau * tau * FM[j, 2]
-                        c1 = FM[j, 1] - tau * FM[j, 2]
-                        c2 = FM[j, 2]
-                        bP[m, i, a, j, 0] -= c0
-                        bP[m, i, a, j, 1] -= c1
-                        bP[m, i, a, j, 2] -= c2
+                    # P ← P − F (K Pr) Fᵀ = P − (F K)(F Pr)ᵀ: a rank-one update
+                    u0 = k0 + t1 * k1 + t2 * k2
+                    u1 = k1 - t1 * k2
+                    v0 = p0 + t1 * p1 + t2 * p2
+                    v1 = p1 - t1 * p2
+                    bP[m, i, a, 0, 0] -= u0 * v0
+                    bP[m, i, a, 0, 1] -= u0 * v1
+                    bP[m, i, a, 0, 2] -= u0 * p2
+                    bP[m, i, a, 1, 0] -= u1 * v0
+                    bP[m, i, a, 1, 1] -= u1 * v1
+                    bP[m, i, a, 1, 2] -= u1 * p2
+                    bP[m, i, a, 2, 0] -= k2 * v0
+                    bP[m, i, a, 2, 1] -= k2 * v1
+                    bP[m, i, a, 2, 2] -= k2 * p2
             if yaw_gain > 0.0 and math.isfinite(yz[i]):
                 e = yz[i] - byaw[k, i]
                 e = wrap_pi(e)
