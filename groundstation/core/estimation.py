@@ -54,9 +54,12 @@ class NavEstimatorConfig:
 
 @njit(cache=True)
 def _predict_kernel(
-    x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head, t_new, trig
+    x, P, yaw, eta, w, f, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head, t_new, trig, i0
 ):  # fmt: skip
     """Propagate (p, v, b) per drone/axis and the yaw; write ring-buffer slot ``head``.
+
+    The ring buffer (``bt``, ``bx``, ``bP``, ``byaw``) holds every drone; drone i of ``x`` is
+    its row ``i0 + i`` (a range of drones passes its first row; the whole team 0).
 
     ``trig`` (n, 9) receives (φ, θ, ψ, cφ, sφ, cθ, sθ, cψ, sψ) of the new ``euler``: the
     control kernels take their sines and cosines from it when the angles still match exactly
@@ -64,6 +67,7 @@ def _predict_kernel(
     n = x.shape[0]
     g = 9.80665
     for i in range(n):
+        ir = i0 + i  # the drone's row of the ring buffer (a range's rows start at i0)
         phi, th = eta[i, 0], eta[i, 1]
         sphi, cphi = math.sin(phi), math.cos(phi)
         sth, cth = math.sin(th), math.cos(th)
@@ -71,7 +75,7 @@ def _predict_kernel(
         psi = wrap_pi(psi)
         yaw[i] = psi
         euler[i, 0], euler[i, 1], euler[i, 2] = phi, th, psi
-        byaw[head, i] = psi
+        byaw[head, ir] = psi
         cps, sps = math.cos(psi), math.sin(psi)
         trig[i, 0], trig[i, 1], trig[i, 2] = phi, th, psi
         trig[i, 3], trig[i, 4], trig[i, 5], trig[i, 6] = cphi, sphi, cth, sth
@@ -125,21 +129,24 @@ def _predict_kernel(
             # the ring-buffer slot, written here (a separate copy of x and P afterwards cost
             # 60 ns per drone: a second pass over arrays that no longer sit in the cache)
             for c in range(3):
-                bx[head, i, a, c] = x[i, a, c]
-            bP[head, i, a, 0, 0] = n00
-            bP[head, i, a, 0, 1] = bP[head, i, a, 1, 0] = n01
-            bP[head, i, a, 0, 2] = bP[head, i, a, 2, 0] = n02
-            bP[head, i, a, 1, 1] = n11
-            bP[head, i, a, 1, 2] = bP[head, i, a, 2, 1] = n12
-            bP[head, i, a, 2, 2] = n22
+                bx[head, ir, a, c] = x[i, a, c]
+            bP[head, ir, a, 0, 0] = n00
+            bP[head, ir, a, 0, 1] = bP[head, ir, a, 1, 0] = n01
+            bP[head, ir, a, 0, 2] = bP[head, ir, a, 2, 0] = n02
+            bP[head, ir, a, 1, 1] = n11
+            bP[head, ir, a, 1, 2] = bP[head, ir, a, 2, 1] = n12
+            bP[head, ir, a, 2, 2] = n22
     bt[head] = t_new
 
 
 @njit(cache=True)
-def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw):
+def _update_kernel(
+    z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw, i0
+):  # fmt: skip
     """Delayed fix: correct buffered slot k (nearest t_meas) and carry it to every newer slot:
     x_m += F(τ_m) K y and P_m −= F(τ_m) K H P_k F(τ_m)ᵀ, the second as the rank-one product
-    (F K)(F Pᵀ_k Hᵀ)ᵀ (26 flops a slot and axis instead of ~70 for the 3×3 products)."""
+    (F K)(F Pᵀ_k Hᵀ)ᵀ (26 flops a slot and axis instead of ~70 for the 3×3 products). Drone i
+    of ``z``/``x`` is row ``i0 + i`` of the ring buffer (as in :func:`_predict_kernel`)."""
     B = bt.shape[0]
     k = 0
     best = np.inf
@@ -164,62 +171,63 @@ def _update_kernel(z, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head
         hh[mm] = -0.5 * tau[mm] * tau[mm]
     n = x.shape[0]
     for i in range(n):
+        ir = i0 + i
         if ok[i]:
             for a in range(3):
-                S = bP[k, i, a, 0, 0] + r2
-                y = z[i, a] - bx[k, i, a, 0]
+                S = bP[k, ir, a, 0, 0] + r2
+                y = z[i, a] - bx[k, ir, a, 0]
                 if abs(y) > gate * math.sqrt(S):
                     continue
                 # K = P Hᵀ / S (column 0 of P), and the correction K H P = K Pr with Pr = row 0
-                k0, k1, k2 = bP[k, i, a, 0, 0] / S, bP[k, i, a, 1, 0] / S, bP[k, i, a, 2, 0] / S
-                p0, p1, p2 = bP[k, i, a, 0, 0], bP[k, i, a, 0, 1], bP[k, i, a, 0, 2]
+                k0, k1, k2 = bP[k, ir, a, 0, 0] / S, bP[k, ir, a, 1, 0] / S, bP[k, ir, a, 2, 0] / S
+                p0, p1, p2 = bP[k, ir, a, 0, 0], bP[k, ir, a, 0, 1], bP[k, ir, a, 0, 2]
                 d0, d1, d2 = k0 * y, k1 * y, k2 * y
                 for mm in range(nm):
                     m = newer[mm]
                     t1 = tau[mm]
                     t2 = hh[mm]
                     # x ← x + F δ, δ = K y
-                    bx[m, i, a, 0] += d0 + t1 * d1 + t2 * d2
-                    bx[m, i, a, 1] += d1 - t1 * d2
-                    bx[m, i, a, 2] += d2
+                    bx[m, ir, a, 0] += d0 + t1 * d1 + t2 * d2
+                    bx[m, ir, a, 1] += d1 - t1 * d2
+                    bx[m, ir, a, 2] += d2
                     # P ← P − F (K Pr) Fᵀ = P − (F K)(F Pr)ᵀ: a rank-one update
                     u0 = k0 + t1 * k1 + t2 * k2
                     u1 = k1 - t1 * k2
                     v0 = p0 + t1 * p1 + t2 * p2
                     v1 = p1 - t1 * p2
-                    bP[m, i, a, 0, 0] -= u0 * v0
-                    bP[m, i, a, 0, 1] -= u0 * v1
-                    bP[m, i, a, 0, 2] -= u0 * p2
-                    bP[m, i, a, 1, 0] -= u1 * v0
-                    bP[m, i, a, 1, 1] -= u1 * v1
-                    bP[m, i, a, 1, 2] -= u1 * p2
-                    bP[m, i, a, 2, 0] -= k2 * v0
-                    bP[m, i, a, 2, 1] -= k2 * v1
-                    bP[m, i, a, 2, 2] -= k2 * p2
+                    bP[m, ir, a, 0, 0] -= u0 * v0
+                    bP[m, ir, a, 0, 1] -= u0 * v1
+                    bP[m, ir, a, 0, 2] -= u0 * p2
+                    bP[m, ir, a, 1, 0] -= u1 * v0
+                    bP[m, ir, a, 1, 1] -= u1 * v1
+                    bP[m, ir, a, 1, 2] -= u1 * p2
+                    bP[m, ir, a, 2, 0] -= k2 * v0
+                    bP[m, ir, a, 2, 1] -= k2 * v1
+                    bP[m, ir, a, 2, 2] -= k2 * p2
             if yaw_gain > 0.0 and math.isfinite(yz[i]):
-                e = yz[i] - byaw[k, i]
+                e = yz[i] - byaw[k, ir]
                 e = wrap_pi(e)
                 dy = yaw_gain * e
                 for mm in range(nm):
-                    byaw[newer[mm], i] += dy
+                    byaw[newer[mm], ir] += dy
         # the current state = the newest slot (per drone, while its rows are in the cache)
         for a in range(3):
             for j in range(3):
-                x[i, a, j] = bx[head, i, a, j]
+                x[i, a, j] = bx[head, ir, a, j]
                 for c in range(3):
-                    P[i, a, j, c] = bP[head, i, a, j, c]
+                    P[i, a, j, c] = bP[head, ir, a, j, c]
             # P ← ½ (P + Pᵀ) (the diagonal is unchanged: ½ (p + p) = p)
             for j in range(3):
                 for c in range(j + 1, 3):
                     sm = 0.5 * (P[i, a, j, c] + P[i, a, c, j])
                     P[i, a, j, c] = sm
                     P[i, a, c, j] = sm
-        yaw[i] = wrap_pi(byaw[head, i])
+        yaw[i] = wrap_pi(byaw[head, ir])
 
 
 @njit(cache=True)
 def _update_mocap_kernel(
-    pos, yz, valid, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw, euler
+    pos, yz, valid, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw, euler, i0
 ):  # fmt: skip
     """NavEstimator.update_mocap of a complete sample in one call: ok = finite position and
     ``valid``; :func:`_update_kernel`; euler[:, 2] = yaw."""
@@ -232,7 +240,7 @@ def _update_mocap_kernel(
             and math.isfinite(pos[i, 1])
             and math.isfinite(pos[i, 2])
         )
-    _update_kernel(pos, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw)
+    _update_kernel(pos, yz, ok, t_meas, r2, gate, yaw_gain, bt, bx, bP, byaw, head, x, P, yaw, i0)
     for i in range(n):
         euler[i, 2] = yaw[i]
 
@@ -301,7 +309,7 @@ class NavEstimator:
             np.asarray(gyro, dtype=float).reshape(n, 3),
             np.asarray(accel_body, dtype=float).reshape(n, 3),
             float(dt), c.accel_noise**2, c.bias_walk**2, self.acc, self.euler,
-            self._bt, self._bx, self._bP, self._byaw, self._head, self.t, self.trig,
+            self._bt, self._bx, self._bP, self._byaw, self._head, self.t, self.trig, 0,
         )  # fmt: skip
         self.omega[:] = gyro
 
@@ -322,7 +330,7 @@ class NavEstimator:
         yz = np.full(n, np.nan) if yaw is None else np.asarray(yaw, dtype=float).reshape(n)
         _update_kernel(
             z, yz, ok, float(t_meas), c.pos_noise**2, c.gate_sigma, c.yaw_gain,
-            self._bt, self._bx, self._bP, self._byaw, self._head, self.x, self.P, self.yaw,
+            self._bt, self._bx, self._bP, self._byaw, self._head, self.x, self.P, self.yaw, 0,
         )  # fmt: skip
         self.euler[:, 2] = self.yaw
         return ok
@@ -351,7 +359,7 @@ class NavEstimator:
         c = self.config
         _update_mocap_kernel(
             z, yz, valid, float(sample.t), c.pos_noise**2, c.gate_sigma, c.yaw_gain, self._bt,
-            self._bx, self._bP, self._byaw, self._head, self.x, self.P, self.yaw, self.euler,
+            self._bx, self._bP, self._byaw, self._head, self.x, self.P, self.yaw, self.euler, 0,
         )  # fmt: skip
 
     @property

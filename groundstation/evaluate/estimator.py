@@ -39,7 +39,7 @@ def _imu_predict(
     """SensorSuite.poll's IMU/AHRS kernel, then NavEstimator.predict's kernel, in one call."""
     _imu_ahrs_kernel(X, r, sq, gn, an, gw, aw, ahn, gb, ab, off, gyro, accel, eta)
     _predict_kernel(x, P, yaw, eta, gyro, accel, dt, qa, qb, acc, euler, bt, bx, bP, byaw, head,
-                    t_new, trig)  # fmt: skip
+                    t_new, trig, 0)  # fmt: skip
     omega[:] = gyro
 
 

@@ -120,7 +120,8 @@ def _fs(
         euler[d0:d1],
         omega[d0:d1],
     )
-    bx, bP, byaw = bx[:, d0:d1], bP[:, d0:d1], byaw[:, d0:d1]
+    # (the ring buffer bx, bP, byaw stays whole, its rows from d0: a slice of its second axis
+    # would be a strided array, which the estimator's kernels index at twice the cost)
     motor_y, f_cmd, v_prev = (
         _rows(motor_y, N, d0, d1),
         _rows(f_cmd, N, d0, d1),
@@ -145,12 +146,12 @@ def _fs(
         _imu_ahrs_kernel(X, r, sq, sc[0], sc[1], sc[2], sc[3], sc[4], gb, ab, off, gyro, accel, eta)
         _predict_kernel(
             x, P, yaw, eta, gyro, accel, pdt, sc[5], sc[6], acc, euler, bt, bx, bP, byaw, head,
-            t_new, etrig,
+            t_new, etrig, d0,
         )  # fmt: skip
         omega[:] = gyro
     if do_mocap:
         _update_mocap_kernel(
-            mz, myaw, mvalid, mt, sc[7], sc[8], sc[9], bt, bx, bP, byaw, head, x, P, yaw, euler
+            mz, myaw, mvalid, mt, sc[7], sc[8], sc[9], bt, bx, bP, byaw, head, x, P, yaw, euler, d0
         )
     for i in range(n):
         for k in range(3):
