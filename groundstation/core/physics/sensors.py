@@ -23,7 +23,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit, prange
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core import frames, noise
@@ -32,18 +32,21 @@ from groundstation.core.angles import atan2, cos_sinc_small, wrap_pi
 Array = NDArray[np.float64]
 
 
-@njit(cache=True)
-def _mocap_kernel(
-    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m
-):
-    """One mocap frame: Gilbert dropouts, position noise, small-rotation attitude noise; yaw_m
-    the measured quaternion's yaw (as :attr:`MocapSample.drone_yaw`)."""
+@njit(cache=True, nogil=True)
+def _mocap_rows(
+    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
+    d0, d1, q0, q1,
+):  # fmt: skip
+    """One mocap frame for drones d0:d1 and payloads q0:q1 (each body's rows only, so disjoint
+    ranges may run in parallel): Gilbert dropouts, position noise, small-rotation attitude
+    noise; yaw_m the measured quaternion's yaw (as :attr:`MocapSample.drone_yaw`)."""
     n = pos.shape[0]
-    p = pay.shape[0]
     if p_enter > 0.0:
-        for b in range(n + p):
+        for b in range(d0, d1):
             lost[b] = (u[b] >= p_exit) if lost[b] else (u[b] < p_enter)
-    for i in range(n):
+        for b in range(n + q0, n + q1):
+            lost[b] = (u[b] >= p_exit) if lost[b] else (u[b] < p_enter)
+    for i in range(d0, d1):
         ok[i] = not lost[i]
         if not ok[i]:
             pos_m[i, :] = np.nan
@@ -69,10 +72,43 @@ def _mocap_kernel(
         quat_m[i, 3] = qw * dz + qx * dy - qy * dx + qz * dw
         mw, mx, my, mz = quat_m[i, 0], quat_m[i, 1], quat_m[i, 2], quat_m[i, 3]
         yaw_m[i] = atan2(2.0 * (mw * mz + mx * my), 1.0 - 2.0 * (my * my + mz * mz))
-    for j in range(p):
+    for j in range(q0, q1):
         ok[n + j] = not lost[n + j]
         for k in range(3):
             pay_m[j, k] = pay[j, k] + r[6 * n + 3 * j + k] * sp if ok[n + j] else np.nan
+
+
+@njit(cache=True, nogil=True)
+def _mocap_kernel(
+    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m
+):  # fmt: skip
+    """One mocap frame of every body (:func:`_mocap_rows`), its deviates already in ``r``."""
+    _mocap_rows(
+        pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
+        0, pos.shape[0], 0, pay.shape[0],
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _mocap_frame_parallel(
+    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
+    gd, gp, kn, wn, fn, ranges,
+):  # fmt: skip
+    """:func:`_mocap_kernel` with its deviates, drawn and applied in ``ranges`` contiguous
+    ranges of drones and payloads on numba's threads: every body has its own noise stream and
+    dropout state, so the frame is the same bit for bit however it is split."""
+    n = pos.shape[0]
+    p = pay.shape[0]
+    rp = r[6 * n :]
+    for k in prange(ranges):
+        d0, d1 = k * n // ranges, (k + 1) * n // ranges
+        q0, q1 = k * p // ranges, (k + 1) * p // ranges
+        noise.fill_normals(gd, r, d0, d1, 6, kn, wn, fn)
+        noise.fill_normals(gp, rp, q0, q1, 3, kn, wn, fn)
+        _mocap_rows(
+            pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
+            d0, d1, q0, q1,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -116,10 +152,20 @@ class MocapSample:
 class Mocap:
     """Delayed, noisy, lossy motion capture."""
 
-    def __init__(self, config: MocapConfig, n: int, n_payloads: int = 0, seed: int = 0) -> None:
+    def __init__(
+        self,
+        config: MocapConfig,
+        n: int,
+        n_payloads: int = 0,
+        seed: int = 0,
+        parallel: bool = False,
+    ) -> None:
+        """``parallel``: draw and apply each frame's noise on numba's threads (for a large
+        batched world; the same frames bit for bit)."""
         self.config = config
         self.n, self.p = n, n_payloads
         self._seed = seed
+        self.parallel = bool(parallel)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -159,19 +205,25 @@ class Mocap:
         k = self._row
         self._row += 1
         r = self._r
-        noise.fill_normals(self._gd, r, 0, n, 6, noise.KN, noise.WN, noise.FN)
-        noise.fill_normals(self._gp, r[6 * n :], 0, p, 3, noise.KN, noise.WN, noise.FN)
         pos_m = np.empty((n, 3))
         quat_m = np.empty((n, 4))
         pay_m = np.empty((p, 3))
         valid = np.empty(n + p, dtype=np.bool_)
         yaw_m = np.empty(n)
         pay = np.zeros((p, 3)) if payload_pos is None else np.asarray(payload_pos, float)
-        _mocap_kernel(
+        args = (
             np.asarray(pos, float), np.asarray(quat, float), pay.reshape(p, 3), self._lost,
             self._u[k], r, c.pos_noise, c.att_noise, self._p_enter, self._p_exit,
             pos_m, quat_m, pay_m, valid, yaw_m,
         )  # fmt: skip
+        if self.parallel:
+            _mocap_frame_parallel(
+                *args, self._gd, self._gp, noise.KN, noise.WN, noise.FN, get_num_threads()
+            )
+        else:
+            noise.fill_normals(self._gd, r, 0, n, 6, noise.KN, noise.WN, noise.FN)
+            noise.fill_normals(self._gp, r[6 * n :], 0, p, 3, noise.KN, noise.WN, noise.FN)
+            _mocap_kernel(*args)
         return MocapSample(t, t + c.latency, pos_m, quat_m, valid[:n], pay_m, valid[n:], yaw_m)
 
     def update(
@@ -360,7 +412,13 @@ class SensorSuite:
         self.config = config or SensorConfig()
         s1, s2, s3, s4 = np.random.SeedSequence(seed).spawn(4)
         n, p = world.n, world.n_payloads
-        self.mocap = Mocap(self.config.mocap, n, p, seed=int(s1.generate_state(1)[0]))
+        self.mocap = Mocap(
+            self.config.mocap,
+            n,
+            p,
+            seed=int(s1.generate_state(1)[0]),
+            parallel=bool(getattr(world, "parallel", False)),
+        )
         self.imu = Imu(self.config.imu, n, seed=int(s2.generate_state(1)[0]))
         self.ahrs = Ahrs(self.config.ahrs, n, seed=int(s3.generate_state(1)[0]))
         self._last_t: float | None = None

@@ -136,3 +136,44 @@ def test_sensor_suite_on_a_resting_world():
         n_mocap += r.mocap is not None
     assert n_mocap in (10, 11)  # 120 Hz, 10 ms latency over 0.1 s
     assert np.abs(r.imu.accel[:, 2] - GRAVITY).max() < 0.5
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_parallel_mocap_frames_equal_serial_bit_for_bit(threads: int):
+    """Mocap(parallel=True) draws each frame's noise and dropouts on numba's threads, range by
+    range: every body has its own stream and dropout state, so the frames (and the state left
+    behind) are those of the serial mocap, bit for bit, whatever the number of ranges."""
+    import numba
+
+    cfg = MocapConfig(dropout_prob=0.2, dropout_burst=3.0, latency=0.0)
+    n, p = 37, 5
+    rng = np.random.default_rng(4)
+    pos = rng.normal(0.0, 1.0, (n, 3))
+    quat = rng.normal(0.0, 1.0, (n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    pay = rng.normal(0.0, 1.0, (p, 3))
+    serial = Mocap(cfg, n, p, seed=9)
+    par = Mocap(cfg, n, p, seed=9, parallel=True)
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        for k in range(40):
+            t = k / cfg.rate_hz
+            a = serial.update(t, pos, quat, pay)
+            b = par.update(t, pos, quat, pay)
+            assert a is not None and b is not None
+            for f in (
+                "drone_pos",
+                "drone_quat",
+                "drone_valid",
+                "payload_pos",
+                "payload_valid",
+                "yaw",
+            ):
+                np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        assert not serial._lost.all() and serial._lost.any()  # dropouts did happen
+        np.testing.assert_array_equal(serial._lost, par._lost)
+        np.testing.assert_array_equal(serial._gd, par._gd)
+        np.testing.assert_array_equal(serial._gp, par._gp)
+    finally:
+        numba.set_num_threads(before)
