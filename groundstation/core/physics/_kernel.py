@@ -191,6 +191,7 @@ def _island_steps(
     pf = np.zeros((npay, 3))
     idt = 1.0 / dt
     c_ceil = nb
+    has_ceil = ceil < math.inf
     c_floor = nb + 1
     c_drone = nb + 2
     for c in range(c0, c1):
@@ -516,45 +517,46 @@ def _island_steps(
                             0.0,
                         )
                     coll[row, b] = 1 if hitc else 0
-                dc = ceil - (X[i, 2] + half)
-                now = 1 if dc < 0.0 else 0
-                if now and not coll[i, c_ceil]:
-                    _record_isl(
-                        ev_fc,
-                        ev_ic,
-                        ev_nc,
-                        c,
-                        t,
-                        EV_DRONE,
-                        i,
-                        c_ceil,
-                        -1,
-                        X[i, 0],
-                        X[i, 1],
-                        X[i, 2],
-                        dc,
-                    )
-                coll[i, c_ceil] = now
-                j = pof[i]
-                row = n + npay + i
-                now = 1 if max(X[i, 2], Y[j, 2]) > ceil else 0
-                if now and not coll[row, c_ceil]:
-                    _record_isl(
-                        ev_fc,
-                        ev_ic,
-                        ev_nc,
-                        c,
-                        t,
-                        EV_CABLE,
-                        i,
-                        c_ceil,
-                        j,
-                        X[i, 0],
-                        X[i, 1],
-                        X[i, 2],
-                        0.0,
-                    )
-                coll[row, c_ceil] = now
+                if has_ceil:  # (no ceiling: nothing can touch it, and coll stays 0)
+                    dc = ceil - (X[i, 2] + half)
+                    now = 1 if dc < 0.0 else 0
+                    if now and not coll[i, c_ceil]:
+                        _record_isl(
+                            ev_fc,
+                            ev_ic,
+                            ev_nc,
+                            c,
+                            t,
+                            EV_DRONE,
+                            i,
+                            c_ceil,
+                            -1,
+                            X[i, 0],
+                            X[i, 1],
+                            X[i, 2],
+                            dc,
+                        )
+                    coll[i, c_ceil] = now
+                    j = pof[i]
+                    row = n + npay + i
+                    now = 1 if max(X[i, 2], Y[j, 2]) > ceil else 0
+                    if now and not coll[row, c_ceil]:
+                        _record_isl(
+                            ev_fc,
+                            ev_ic,
+                            ev_nc,
+                            c,
+                            t,
+                            EV_CABLE,
+                            i,
+                            c_ceil,
+                            j,
+                            X[i, 0],
+                            X[i, 1],
+                            X[i, 2],
+                            0.0,
+                        )
+                    coll[row, c_ceil] = now
             for j in range(p0, p1):
                 r = Q[j, Q_R]
                 row = n + j
@@ -591,31 +593,37 @@ def _island_steps(
                             dd,
                         )
                     coll[row, b] = now
-                dc = ceil - (Y[j, 2] + r)
-                now = 1 if dc < 0.0 else 0
-                if now and not coll[row, c_ceil]:
-                    _record_isl(
-                        ev_fc,
-                        ev_ic,
-                        ev_nc,
-                        c,
-                        t,
-                        EV_PAYLOAD,
-                        j,
-                        c_ceil,
-                        -1,
-                        Y[j, 0],
-                        Y[j, 1],
-                        Y[j, 2],
-                        dc,
-                    )
-                coll[row, c_ceil] = now
+                if has_ceil:  # (no ceiling: nothing can touch it, and coll stays 0)
+                    dc = ceil - (Y[j, 2] + r)
+                    now = 1 if dc < 0.0 else 0
+                    if now and not coll[row, c_ceil]:
+                        _record_isl(
+                            ev_fc,
+                            ev_ic,
+                            ev_nc,
+                            c,
+                            t,
+                            EV_PAYLOAD,
+                            j,
+                            c_ceil,
+                            -1,
+                            Y[j, 0],
+                            Y[j, 1],
+                            Y[j, 2],
+                            dc,
+                        )
+                    coll[row, c_ceil] = now
             for m_ in range(m0, m1):
                 a_ = pairs[m_, 0]
                 b_ = pairs[m_, 1]
                 ex = X[a_, 0] - X[b_, 0]
                 ey = X[a_, 1] - X[b_, 1]
-                dxy = math.sqrt(ex * ex + ey * ey) - P[a_, P_R] - P[b_, P_R]
+                e2 = ex * ex + ey * ey
+                lim = 1.000001 * (P[a_, P_R] + P[b_, P_R])
+                if e2 > lim * lim:  # clear apart sideways: dxy > 0 beyond rounding, no sqrt
+                    pair_coll[m_] = 0
+                    continue
+                dxy = math.sqrt(e2) - P[a_, P_R] - P[b_, P_R]
                 dzz = abs(X[a_, 2] - X[b_, 2]) - 0.5 * (P[a_, P_H] + P[b_, P_H])
                 dd = max(dxy, dzz)
                 now = 1 if dd < 0.0 else 0
