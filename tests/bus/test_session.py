@@ -41,6 +41,9 @@ def test_two_sessions_pub_sub_loopback():
                     pass
             for i in range(20):
                 hub.publish(k.setpoint_key("t", 2), st.encode(c.Setpoint((float(i), 0.0, 1.0))))
+                # paced: setpoints go out with zenoh's DROP congestion control ("latest wins"),
+                # which may drop puts sent back to back on a busy host (seen in CI)
+                await asyncio.sleep(0.005)
             while len(got) < 21:
                 got.append(await asyncio.wait_for(q.get(), 2.0))
             return got

@@ -22,13 +22,22 @@ TRACK_BAR = 0.10
 OBS_BAR = 0.20
 
 
+def _health(st) -> str:
+    """The companions' control-period overruns (from their telemetry): a failure on a starved
+    host (every drone's error spiking at once, overruns counted) reads differently from a
+    control regression (no overruns)."""
+    runs = {i: (st.latest(i).overruns if st.latest(i) is not None else None) for i in IDS}
+    return f"companion overruns {runs}"
+
+
 def _check(res, st) -> None:
     print(res.summary())
+    print(_health(st))
     for i in IDS:
         assert res.track_err[i].size > 100, i
-        assert res.track_err[i].max() < TRACK_BAR, (i, res.summary())
+        assert res.track_err[i].max() < TRACK_BAR, (i, res.summary(), _health(st))
         assert res.obs_rel_err[i].size > 20, i
-        assert res.obs_rel_err[i].max() < OBS_BAR, (i, res.summary())
+        assert res.obs_rel_err[i].max() < OBS_BAR, (i, res.summary(), _health(st))
         assert res.landed_z[i] < 0.15, (i, res.landed_z)
         assert not (st.latest(i).flags & c.TEL_ARMED), f"drone {i} still armed"
         assert all(np.isfinite(res.obs_abs_err[i]))
