@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,9 @@ class FlightResult:
     timings: dict[str, float] = field(default_factory=dict)
     events: dict[int, list[str]] = field(default_factory=dict)
     mass: float = 0.8
+    gc_pauses: list[float] = field(default_factory=list)
+    """The harness's garbage collections during the flight (s each): the harness publishes the
+    setpoints, so a long pause here is a gap in every drone's stream at once."""
 
     def summary(self) -> str:
         lines = []
@@ -61,6 +65,11 @@ class FlightResult:
                 f"{self.cable_force.get(i, np.nan):.2f} N"
             )
         lines.append("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.timings.items()))
+        g = self.gc_pauses
+        lines.append(
+            f"harness: {len(g)} garbage collections in flight, longest "
+            f"{1e3 * max(g, default=0.0):.1f} ms"
+        )
         return "\n".join(lines)
 
 
@@ -90,6 +99,19 @@ async def fly(
     bus = AsyncBus.open(hub_config(ports.bus))
     st = Station(bus, team, IDS)
     w0 = time.monotonic()
+    # The harness runs inside pytest's process, whose heap has grown over the whole suite: the
+    # objects alive now are frozen out of the collector (a full collection over them is a
+    # pause in every setpoint stream at once), and the collections left are timed.
+    gc_t0 = [0.0]
+
+    def _gc_timer(phase: str, _info: dict) -> None:
+        if phase == "start":
+            gc_t0[0] = time.perf_counter()
+        else:
+            res.gc_pauses.append(time.perf_counter() - gc_t0[0])
+
+    gc.freeze()
+    gc.callbacks.append(_gc_timer)
     try:
         start_sitl(procs, ports, mission, team, "--debug-truth", "50")
         for i in IDS:
@@ -134,6 +156,8 @@ async def fly(
             res.landed_z[i] = float("nan") if p is None else float(p[2])
         res.timings["total"] = time.monotonic() - w0
     finally:
+        gc.callbacks.remove(_gc_timer)
+        gc.unfreeze()
         bus.close()
     res.events = {i: [f"{e.code.name}:{e.text}" for e in st.events[i]] for i in IDS}
     # "converged": the observer has had ``converge`` s since control start and the payload's
