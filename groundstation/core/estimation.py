@@ -174,13 +174,13 @@ def _update_kernel(
         ir = i0 + i
         if ok[i]:
             for a in range(3):
-                S = bP[k, ir, a, 0, 0] + r2
+                # Pr = row 0 of P (H P), K = P Hᵀ / S (column 0), the correction K H P = K Pr
+                p0, p1, p2 = bP[k, ir, a, 0, 0], bP[k, ir, a, 0, 1], bP[k, ir, a, 0, 2]
+                S = p0 + r2
                 y = z[i, a] - bx[k, ir, a, 0]
                 if abs(y) > gate * math.sqrt(S):
                     continue
-                # K = P Hᵀ / S (column 0 of P), and the correction K H P = K Pr with Pr = row 0
-                k0, k1, k2 = bP[k, ir, a, 0, 0] / S, bP[k, ir, a, 1, 0] / S, bP[k, ir, a, 2, 0] / S
-                p0, p1, p2 = bP[k, ir, a, 0, 0], bP[k, ir, a, 0, 1], bP[k, ir, a, 0, 2]
+                k0, k1, k2 = p0 / S, bP[k, ir, a, 1, 0] / S, bP[k, ir, a, 2, 0] / S
                 d0, d1, d2 = k0 * y, k1 * y, k2 * y
                 for mm in range(nm):
                     m = newer[mm]

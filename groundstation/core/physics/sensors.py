@@ -35,12 +35,16 @@ Array = NDArray[np.float64]
 @njit(cache=True, nogil=True)
 def _mocap_rows(
     pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
-    d0, d1, q0, q1,
+    gd, gp, kn, wn, fn, d0, d1, q0, q1,
 ):  # fmt: skip
     """One mocap frame for drones d0:d1 and payloads q0:q1 (each body's rows only, so disjoint
-    ranges may run in parallel): Gilbert dropouts, position noise, small-rotation attitude
-    noise; yaw_m the measured quaternion's yaw (as :attr:`MocapSample.drone_yaw`)."""
+    ranges may run in parallel): their deviates from each body's own stream (``gd`` drones, 6
+    a frame; ``gp`` payloads, 3) into ``r``, then Gilbert dropouts, position noise,
+    small-rotation attitude noise; yaw_m the measured quaternion's yaw (as
+    :attr:`MocapSample.drone_yaw`)."""
     n = pos.shape[0]
+    noise.fill_normals(gd, r, d0, d1, 6, kn, wn, fn)
+    noise.fill_normals(gp, r[6 * n :], q0, q1, 3, kn, wn, fn)
     if p_enter > 0.0:
         for b in range(d0, d1):
             lost[b] = (u[b] >= p_exit) if lost[b] else (u[b] < p_enter)
@@ -79,13 +83,14 @@ def _mocap_rows(
 
 
 @njit(cache=True, nogil=True)
-def _mocap_kernel(
-    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m
+def _mocap_frame(
+    pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
+    gd, gp, kn, wn, fn,
 ):  # fmt: skip
-    """One mocap frame of every body (:func:`_mocap_rows`), its deviates already in ``r``."""
+    """One mocap frame of every body (:func:`_mocap_rows`), in one compiled call."""
     _mocap_rows(
         pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
-        0, pos.shape[0], 0, pay.shape[0],
+        gd, gp, kn, wn, fn, 0, pos.shape[0], 0, pay.shape[0],
     )  # fmt: skip
 
 
@@ -94,20 +99,16 @@ def _mocap_frame_parallel(
     pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
     gd, gp, kn, wn, fn, ranges,
 ):  # fmt: skip
-    """:func:`_mocap_kernel` with its deviates, drawn and applied in ``ranges`` contiguous
-    ranges of drones and payloads on numba's threads: every body has its own noise stream and
-    dropout state, so the frame is the same bit for bit however it is split."""
+    """:func:`_mocap_frame` in ``ranges`` contiguous ranges of drones and payloads on numba's
+    threads: every body has its own noise stream and dropout state, so the frame is the same
+    bit for bit however it is split."""
     n = pos.shape[0]
     p = pay.shape[0]
-    rp = r[6 * n :]
     for k in prange(ranges):
-        d0, d1 = k * n // ranges, (k + 1) * n // ranges
-        q0, q1 = k * p // ranges, (k + 1) * p // ranges
-        noise.fill_normals(gd, r, d0, d1, 6, kn, wn, fn)
-        noise.fill_normals(gp, rp, q0, q1, 3, kn, wn, fn)
         _mocap_rows(
             pos, quat, pay, lost, u, r, sp, sa, p_enter, p_exit, pos_m, quat_m, pay_m, ok, yaw_m,
-            d0, d1, q0, q1,
+            gd, gp, kn, wn, fn, k * n // ranges, (k + 1) * n // ranges, k * p // ranges,
+            (k + 1) * p // ranges,
         )  # fmt: skip
 
 
@@ -214,16 +215,12 @@ class Mocap:
         args = (
             np.asarray(pos, float), np.asarray(quat, float), pay.reshape(p, 3), self._lost,
             self._u[k], r, c.pos_noise, c.att_noise, self._p_enter, self._p_exit,
-            pos_m, quat_m, pay_m, valid, yaw_m,
+            pos_m, quat_m, pay_m, valid, yaw_m, self._gd, self._gp, noise.KN, noise.WN, noise.FN,
         )  # fmt: skip
         if self.parallel:
-            _mocap_frame_parallel(
-                *args, self._gd, self._gp, noise.KN, noise.WN, noise.FN, get_num_threads()
-            )
+            _mocap_frame_parallel(*args, get_num_threads())
         else:
-            noise.fill_normals(self._gd, r, 0, n, 6, noise.KN, noise.WN, noise.FN)
-            noise.fill_normals(self._gp, r[6 * n :], 0, p, 3, noise.KN, noise.WN, noise.FN)
-            _mocap_kernel(*args)
+            _mocap_frame(*args)
         return MocapSample(t, t + c.latency, pos_m, quat_m, valid[:n], pay_m, valid[n:], yaw_m)
 
     def update(
@@ -417,7 +414,7 @@ class SensorSuite:
             n,
             p,
             seed=int(s1.generate_state(1)[0]),
-            parallel=bool(getattr(world, "parallel", False)),
+            parallel=world.parallel,
         )
         self.imu = Imu(self.config.imu, n, seed=int(s2.generate_state(1)[0]))
         self.ahrs = Ahrs(self.config.ahrs, n, seed=int(s3.generate_state(1)[0]))
