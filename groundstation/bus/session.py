@@ -8,6 +8,13 @@ off, and endpoints given explicitly override the file's.
 zenoh-python runs subscriber callbacks on its own threads; :class:`AsyncBus` hands each sample to
 the asyncio loop with ``loop.call_soon_threadsafe`` into a bounded queue (oldest dropped,
 counted).
+
+Two qualities of service (:meth:`AsyncBus.publish`): streams (poses, setpoints, telemetry,
+observer) use congestion control DROP at priority DATA — latest wins, a put never blocks; with
+``reliable=True`` (commands, acks, events) the publisher is RELIABLE with congestion control BLOCK
+at priority INTERACTIVE_HIGH, so a full transmission queue makes the put wait instead of dropping
+the message (Zenoh closes a link blocked for longer than its ``wait_before_close``, 5 s by
+default). Both are express (no batching delay).
 """
 
 from __future__ import annotations
@@ -79,7 +86,7 @@ class AsyncBus:
     def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop | None = None):
         self.session = session
         self.loop = loop or asyncio.get_running_loop()
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber] = []
         self.queue_overflows = 0
 
@@ -87,13 +94,31 @@ class AsyncBus:
     def open(cls, cfg: BusConfig) -> AsyncBus:
         return cls(open_session(cfg))
 
-    def publish(self, key: str, payload: bytes) -> None:
-        """Non-blocking put on a cached, express publisher (no batching delay)."""
-        pub = self._publishers.get(key)
+    def publisher(self, key: str, reliable: bool = False) -> zenoh.Publisher:
+        """The cached publisher of ``key`` for one quality of service (module docstring)."""
+        pub = self._publishers.get((key, reliable))
         if pub is None:
-            pub = self.session.declare_publisher(key, express=True)
-            self._publishers[key] = pub
-        pub.put(payload)
+            if reliable:
+                pub = self.session.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    priority=zenoh.Priority.INTERACTIVE_HIGH,
+                    reliability=zenoh.Reliability.RELIABLE,
+                    express=True,
+                )
+            else:
+                pub = self.session.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    priority=zenoh.Priority.DATA,
+                    express=True,
+                )
+            self._publishers[(key, reliable)] = pub
+        return pub
+
+    def publish(self, key: str, payload: bytes, *, reliable: bool = False) -> None:
+        """Put ``payload`` on ``key``: DROP (never blocks) or, ``reliable``, BLOCK (never drops)."""
+        self.publisher(key, reliable).put(payload)
 
     def subscribe_callback(self, key_expr: str, fn: Callable[[str, bytes], None]) -> None:
         """Call ``fn(key, payload)`` on the asyncio loop for every sample."""

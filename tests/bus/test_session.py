@@ -1,7 +1,9 @@
 import asyncio
 import os
+import time
 
 import pytest
+import zenoh
 
 from groundstation.bus import codec as c
 from groundstation.bus import keys as k
@@ -57,3 +59,63 @@ def test_two_sessions_pub_sub_loopback():
     seqs = [c.decode(d)[0].seq for _, d in got]
     assert seqs == sorted(seqs)
     assert c.decode(data, c.Setpoint)[1].pos[0] == pytest.approx(19.0)
+
+
+def test_publisher_qos_and_cache():
+    async def main() -> None:
+        bus = AsyncBus.open(hub_config(_port() + 200))
+        try:
+            fast, safe = bus.publisher("t/a"), bus.publisher("t/a", reliable=True)
+            assert fast is bus.publisher("t/a") and safe is bus.publisher("t/a", reliable=True)
+            assert fast is not safe
+            assert fast.congestion_control == zenoh.CongestionControl.DROP
+            assert fast.priority == zenoh.Priority.DATA
+            assert safe.congestion_control == zenoh.CongestionControl.BLOCK
+            assert safe.priority == zenoh.Priority.INTERACTIVE_HIGH
+            assert safe.reliability == zenoh.Reliability.RELIABLE
+        finally:
+            bus.close()
+
+    asyncio.run(asyncio.wait_for(main(), 10))
+
+
+def test_reliable_burst_arrives_complete_and_in_order():
+    """200 acks put back to back (no pacing) on the reliable publisher: all arrive, in order."""
+
+    async def main() -> list[int]:
+        port = _port() + 400
+        hub = AsyncBus.open(hub_config(port))
+        member = AsyncBus.open(member_config(port))
+        try:
+            q = member.subscribe(k.team_wildcard("t", k.Kind.ACK), maxsize=4096)
+            key = k.ack_key("t", 3)
+            probe = c.Stamper(3)
+            for _ in range(200):  # until the link and the subscription are up
+                hub.publish(key, probe.encode(c.Ack(0, c.CommandCode.ARM, 0)), reliable=True)
+                try:
+                    await asyncio.wait_for(q.get(), 0.05)
+                    break
+                except TimeoutError:
+                    pass
+            else:
+                raise AssertionError("no link")
+            await asyncio.sleep(0.1)
+            while not q.empty():
+                q.get_nowait()
+            for i in range(200):
+                ack = c.Ack(i, c.CommandCode.ARM, 0)
+                hub.publish(
+                    key, c.encode(ack, src=3, seq=i, stamp_ns=time.time_ns()), reliable=True
+                )
+            got = []
+            while len(got) < 200:
+                _, data = await asyncio.wait_for(q.get(), 5.0)
+                got.append(c.decode(data, c.Ack)[1].cmd_seq)
+            assert member.queue_overflows == 0
+            return got
+        finally:
+            member.close()
+            hub.close()
+
+    got = asyncio.run(asyncio.wait_for(main(), 20))
+    assert got == list(range(200))
