@@ -15,6 +15,11 @@ import sys
 from types import ModuleType
 
 COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": (
+        "sim",
+        "run the whole simulated stack: station, SITL vehicles (NatNet mocap), companions",
+    ),
+    "station": ("station", "run the ground-station service: mocap in, companions, missions, API"),
     "stack": ("stack", "run the whole simulated stack: SITL vehicles, companions and a flight"),
     "evaluate": ("evaluate", "fly a mission in fast time and report tracking metrics"),
     "gains": ("gains", "print the poles of every control loop and warn about bad ones"),

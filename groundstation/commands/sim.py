@@ -1,0 +1,184 @@
+"""``groundstation sim MISSION``: the whole simulated stack on loopback, driven through the station.
+
+Starts, as separate processes, exactly what would run in the lab:
+
+- ``groundstation station`` — the ground-station service, the bus hub, with mocap over NatNet;
+- ``groundstation sitl MISSION --mocap natnet:PORT`` — ArduPilot-style flight controllers on the
+  physics world, streaming the world's rigid bodies as NatNet frames (noise, latency, dropouts);
+- ``groundstation companion --id i`` per drone — the paper's force loop and observer.
+
+Then it prints the client endpoint and waits: drive the team from a script
+(``examples/fly_mission.py``), a notebook (``groundstation.client.connect_sync``) or, with
+``--fly``, let this command fly the mission once (preflight, start, the plan, landing) and exit.
+Every process's lines are prefixed with its name; Ctrl-C lands an airborne team, then stops all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", type=Path, help="mission file (YAML or JSON)")
+    p.add_argument("--team", default="team1", help="team name in the bus keys")
+    p.add_argument("--bus-port", type=int, default=7447, help="station's Zenoh port on loopback")
+    p.add_argument("--base-port", type=int, default=14550, help="UDP port of vehicle 1's GCS link")
+    p.add_argument("--natnet-port", type=int, default=1511, help="NatNet data port on loopback")
+    p.add_argument(
+        "--fly",
+        action="store_true",
+        help="fly the mission once through the client (preflight, start, land), "
+        "then stop everything",
+    )
+    p.add_argument(
+        "--startup-timeout", type=float, default=90.0, help="s to wait for every process to start"
+    )
+    p.add_argument("--seed", type=int, default=0, help="simulation seed (wind, sensors)")
+
+
+def _exe() -> list[str]:
+    exe = Path(sys.executable).parent / "groundstation"
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.cli"]
+
+
+def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
+    """Station, SITL, companions (in that order: the hub first)."""
+    from groundstation.commands.stack import _Proc
+
+    exe = _exe()
+    hub = f"tcp/127.0.0.1:{args.bus_port}"
+    bus = ["--bus-connect", hub, "--team", args.team]
+    procs = [
+        _Proc(
+            "station",
+            [
+                *exe,
+                "station",
+                str(args.mission),
+                "--team",
+                args.team,
+                "--bus-listen",
+                hub,
+                "--mocap",
+                f"natnet:{args.natnet_port}",
+            ],
+        ),
+    ]
+    time.sleep(0.3)
+    procs.append(
+        _Proc(
+            "sitl",
+            [
+                *exe,
+                "sitl",
+                str(args.mission),
+                "--base-port",
+                str(args.base_port),
+                "--mocap",
+                f"natnet:{args.natnet_port}",
+                "--seed",
+                str(args.seed),
+                *bus,
+            ],
+        )
+    )
+    for k, did in enumerate(ids):
+        fc = f"udpout:127.0.0.1:{args.base_port + 1 + 10 * k}"
+        procs.append(
+            _Proc(
+                f"companion {did}",
+                [
+                    *exe,
+                    "companion",
+                    "--id",
+                    str(did),
+                    "--mission",
+                    str(args.mission),
+                    "--fc",
+                    fc,
+                    *bus,
+                ],
+            )
+        )
+    return procs
+
+
+async def fly_once(endpoint: str, team: str, timeout: float) -> int:
+    """Preflight (until it passes), start, wait for LANDED; print the transitions."""
+    from groundstation.bus.api import ApiError
+    from groundstation.client import connect
+
+    def say(msg: str) -> None:
+        print(f"[sim {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+    async with connect(endpoint, team) as gs:
+        t_end = time.monotonic() + timeout
+        while True:
+            try:
+                rep = await gs.preflight()
+            except ApiError as e:
+                say(f"preflight refused: {e}")
+                return 1
+            if rep.ok:
+                break
+            if time.monotonic() > t_end:
+                say(
+                    "preflight never passed: "
+                    + "; ".join(f"{i.drone or 'team'} {i.name}: {i.detail}" for i in rep.failures())
+                )
+                return 1
+            await asyncio.sleep(1.0)
+        say(f"preflight passed ({len(rep.warnings())} warnings); starting")
+        await gs.start()
+        st = await gs.wait_for_state("LANDED", "ABORTED", timeout=3600)
+        say(f"flight ended {st.state.value}: {st.cause}")
+        return 0 if st.state.value == "LANDED" else 1
+
+
+def run(args: argparse.Namespace) -> int:
+    from groundstation.mission import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as e:
+        print(f"error: {args.mission} is not a valid mission:\n{e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: cannot read {args.mission}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    endpoint = f"tcp/127.0.0.1:{args.bus_port}"
+    procs = start_processes(args, list(mission.ids))
+    rc = 0
+    try:
+        print(
+            f"[sim] station on {endpoint}, team {args.team}; drive it with\n"
+            f"[sim]   python examples/fly_mission.py --endpoint {endpoint} --team {args.team}\n"
+            f"[sim]   or: from groundstation.client import connect_sync; "
+            f"gs = connect_sync({endpoint!r}, {args.team!r})",
+            flush=True,
+        )
+        if args.fly:
+            rc = asyncio.run(fly_once(endpoint, args.team, args.startup_timeout))
+        else:
+            print("[sim] Ctrl-C lands an airborne team and stops everything", flush=True)
+            station = procs[0]
+            while station.popen.poll() is None:
+                time.sleep(0.5)
+            rc = station.popen.returncode or 0
+    except KeyboardInterrupt:
+        print("[sim] Ctrl-C: the station lands the team, then everything stops", flush=True)
+        procs[0].signal(signal.SIGINT)
+        with contextlib.suppress(subprocess.TimeoutExpired, KeyboardInterrupt):
+            procs[0].popen.wait(90)
+        rc = 130
+    finally:
+        for p in reversed(procs):
+            p.stop()
+    return rc

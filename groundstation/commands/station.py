@@ -1,0 +1,185 @@
+"""``groundstation station [MISSION]``: the ground-station service (mocap in, companions managed,
+missions flown, the API for the console and scripts).
+
+It is the bus hub (listens on ``--bus-listen``, default tcp/127.0.0.1:7447) unless a Zenoh config
+file says otherwise. Drive it with ``groundstation.client`` (``connect("tcp/127.0.0.1:7447",
+team)``) or the console. Ctrl-C lands an airborne team first (a second Ctrl-C stops at once).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", nargs="?", default=None, help="mission file to load at start")
+    p.add_argument("--team", default="team1", help="team name in the bus keys (default team1)")
+    p.add_argument(
+        "--bus-listen",
+        action="append",
+        default=None,
+        help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447); repeatable",
+    )
+    p.add_argument(
+        "--bus-connect",
+        action="append",
+        default=None,
+        help="Zenoh endpoint to connect to (e.g. a router); repeatable",
+    )
+    p.add_argument("--bus", default=None, help="Zenoh JSON5 config file (router, TLS, ...)")
+    p.add_argument(
+        "--mocap",
+        default="bus",
+        metavar="SOURCE",
+        help="natnet[:PORT] (OptiTrack NatNet, data port default 1511), bus (the SITL's bus "
+        "poses; default) or none",
+    )
+    p.add_argument(
+        "--mocap-host", default="127.0.0.1", help="address to receive NatNet on (default loopback)"
+    )
+    p.add_argument(
+        "--mocap-multicast",
+        default=None,
+        metavar="GROUP",
+        help="NatNet multicast group to join (e.g. 239.255.42.99)",
+    )
+    p.add_argument(
+        "--mocap-axis",
+        choices=("yup", "zup"),
+        default="yup",
+        help="the mocap's up axis: yup (Motive's default) or zup",
+    )
+    p.add_argument("--mocap-rate", type=float, default=120.0, help="nominal mocap rate, Hz")
+    p.add_argument(
+        "--body",
+        action="append",
+        default=[],
+        metavar="BODY=DRONE",
+        help="map a rigid body (id or name) to a drone id; default: id = drone id",
+    )
+    p.add_argument(
+        "--payload-body",
+        default="101",
+        help="rigid body (id or name) of the payload, or 'none' (default 101)",
+    )
+    p.add_argument(
+        "--handover",
+        type=float,
+        default=0.5,
+        help="m: the flight controllers' own take-off height before force control",
+    )
+    p.add_argument(
+        "--no-mocap-check",
+        action="store_true",
+        help="preflight: a missing mocap health is a warning, not a failure",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log every event")
+
+
+def _body(s: str) -> int | str:
+    return int(s) if s.isdigit() else s
+
+
+def build_config(args: argparse.Namespace):
+    from groundstation.bus.session import DEFAULT_ENDPOINT, BusConfig
+    from groundstation.station.model import StationConfig
+    from groundstation.station.service import MocapMap, ServiceConfig
+
+    bodies: dict[int | str, int] = {}
+    for item in args.body:
+        body, sep, drone = item.partition("=")
+        if not sep or not drone.isdigit():
+            raise SystemExit(f"--body {item!r}: expected BODY=DRONE, e.g. --body drone1=1")
+        bodies[_body(body)] = int(drone)
+    payload = None if args.payload_body == "none" else _body(args.payload_body)
+    listen = args.bus_listen or ([] if (args.bus or args.bus_connect) else [DEFAULT_ENDPOINT])
+    return ServiceConfig(
+        station=StationConfig(
+            team=args.team, handover=args.handover, mocap_required=not args.no_mocap_check
+        ),
+        bus=BusConfig(listen=listen, connect=args.bus_connect or (), config_file=args.bus),
+        mocap=args.mocap,
+        mocap_host=args.mocap_host,
+        mocap_multicast=args.mocap_multicast,
+        mocap_axis=args.mocap_axis,
+        mocap_map=MocapMap(bodies, payload),
+        mocap_rate_hz=args.mocap_rate,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from groundstation.bus import api
+    from groundstation.station.machine import AIRBORNE
+    from groundstation.station.service import StationService
+
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(message)s",
+    )
+    cfg = build_config(args)
+    try:
+        svc = StationService(cfg, args.mission)
+    except api.ApiError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: cannot read {args.mission}: {e.strerror or e}", file=sys.stderr)
+        return 2
+
+    async def main() -> int:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        interrupts = [0]
+        tasks: list[asyncio.Task] = []
+
+        def on_signal() -> None:
+            interrupts[0] += 1
+            m = svc.model
+            if interrupts[0] == 1 and m is not None and m.machine.state in AIRBORNE:
+                print("Ctrl-C: landing the team (Ctrl-C again stops at once)", flush=True)
+                with contextlib.suppress(api.ApiError):
+                    m.request(api.Verb.LAND, api.CommandRequest(reason="Ctrl-C"), svc.clock())
+                tasks.append(loop.create_task(_stop_when_landed(svc, stop)))
+            else:
+                stop.set()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, on_signal)
+        task = asyncio.create_task(svc.run(stop))
+        await asyncio.wait(
+            {task, asyncio.create_task(svc.ready.wait())}, return_when=asyncio.FIRST_COMPLETED
+        )
+        if task.done():
+            task.result()
+        where = ", ".join([*cfg.bus.listen, *cfg.bus.connect]) or str(cfg.bus.config_file)
+        mission = svc.model.mission
+        print(
+            f"station for team {args.team} on {where}; mocap {cfg.mocap}; "
+            f"mission {mission.model.name if mission else '(none: upload one)'}\n"
+            f"  drive it: from groundstation.client import connect_sync; "
+            f"gs = connect_sync({where.split(', ')[0]!r}, {args.team!r})",
+            flush=True,
+        )
+        await task
+        return 0
+
+    try:
+        return asyncio.run(main())
+    except KeyboardInterrupt:
+        return 130
+
+
+async def _stop_when_landed(svc, stop: asyncio.Event, timeout: float = 90.0) -> None:
+    from groundstation.station.machine import AIRBORNE
+
+    t_end = svc.clock() + timeout
+    while svc.model.machine.state in AIRBORNE and svc.clock() < t_end:
+        await asyncio.sleep(0.2)
+    await asyncio.sleep(0.5)  # the last events out
+    stop.set()

@@ -1,0 +1,993 @@
+"""The station's pure core: registry, flight state machine, command sequences, the live reference
+and formation decisions, mission and preflight — fed with timestamped inputs, acting through an
+injected :class:`Outbox`. No clock, no socket: :mod:`groundstation.station.service` is the shell.
+
+Inputs: ``on_telemetry / on_observer / on_event / on_ack / on_mocap`` (bus and mocap adapters),
+``request(verb, req, now)`` (the API), ``tick(now)`` (a few tens of Hz: timers, sequences, link
+states). Outputs: ``Outbox.send_command`` (each copy of a retried command), ``Outbox.emit``
+(events), ``Outbox.decision``; and :meth:`StationModel.setpoints` for the 50 Hz stream.
+
+The flight procedures (each a :class:`Sequence` of command batches and waits, run by ``tick``):
+
+- arm: GUIDED, ARM (every drone acked) → ARMED;
+- take-off: the flight controllers' own take-off to ``handover`` m (cables still slack), wait
+  until every drone is up, setpoints stream at the plan time where the plan's reference reaches
+  that height (plan rate 0), START_CONTROL, then the plan rate ramps to 1 and the force loops fly
+  the plan's take-off (the payload lifts off); at the take-off step's end → FLYING (``start``) or
+  PAUSED (``takeoff``);
+- landing: the plan's landing step sets the payload down, then LAND; LANDED once all disarmed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from groundstation.bus import api
+from groundstation.bus import codec as c
+from groundstation.bus.api import ApiError, ErrorInfo, TeamState
+from groundstation.core.planning.trajectory import min_jerk_duration
+from groundstation.station.commands import Batch, CommandTracker, Outcome, Pending
+from groundstation.station.machine import AIRBORNE, Ev, Machine, Step
+from groundstation.station.preflight import PreflightConfig, PreflightInputs, run_preflight
+from groundstation.station.reference import RAMP_S, LiveReference
+from groundstation.station.registry import Registry
+
+GUIDED = 4
+FORCE_DISARM = 21196.0
+"""MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight (motors off at once)."""
+EVENTS_KEPT = 5000
+DECISIONS_KEPT = 200
+
+
+class Outbox(Protocol):
+    """Where the model's effects go (the shell publishes them; tests record them)."""
+
+    def send_command(self, drone: int, seq: int, command: c.Command) -> None: ...
+    def emit(self, event: api.StationEvent) -> None: ...
+    def decision(self, decision: api.Decision) -> None: ...
+
+
+@dataclass
+class StationConfig:
+    team: str = "team1"
+    handover: float = 0.5
+    """m, height of the flight controllers' own take-off before force control takes over."""
+    airborne_timeout: float = 20.0
+    """s for every drone to reach the handover height."""
+    settle: float = 1.0
+    """s of flight-controller hover before control starts."""
+    land_timeout: float = 60.0
+    """s for every drone to disarm after LAND."""
+    setdown_margin: float = 0.5
+    """s after the plan's payload set-down before LAND."""
+    ramp: float = RAMP_S
+    """s, plan-rate ramp of pause and resume."""
+    goto_speed_fraction: float = 0.5
+    """A goto without a duration moves at this fraction of the mission's speed limits."""
+    mocap_required: bool = True
+    preflight: PreflightConfig = field(default_factory=PreflightConfig)
+
+
+@dataclass
+class Mission:
+    """An accepted mission with what the station derives from it."""
+
+    model: Any
+    plan: Any
+    text: str
+    source: str
+    sha256: str
+    warnings: list[str]
+    report: dict[str, Any]
+
+    def info(self) -> api.MissionInfo:
+        m = self.model
+        return api.MissionInfo(
+            name=m.name,
+            source=self.source,
+            sha256=self.sha256,
+            size=len(self.text.encode()),
+            drones=list(m.ids),
+            leader=m.team.leader,
+            duration=float(self.plan.duration),
+            warnings=self.warnings,
+        )
+
+
+def refused(message: str, reasons: list[str] | None = None, code: str = "refused") -> ApiError:
+    return ApiError(ErrorInfo(code=code, message=message, reasons=reasons or []))
+
+
+def accept_mission(text: str, source: str) -> Mission:
+    """Validate mission text with the project's validator; raise with its line-numbered report."""
+    from groundstation.core.planning.reference import compile_plan
+    from groundstation.mission import parse_mission
+    from groundstation.mission.validate import validate_text
+
+    size = len(text.encode("utf-8"))
+    if size > api.MAX_MISSION_BYTES:
+        raise refused(
+            f"mission {source} is {size} bytes; the limit is {api.MAX_MISSION_BYTES}",
+            code="invalid_mission",
+        )
+    rep = validate_text(text, source)
+    if not rep.ok:
+        raise ApiError(
+            ErrorInfo(
+                code="invalid_mission",
+                message=f"{source} is not a valid mission",
+                reasons=[str(p) for p in rep.errors],
+                details={"report": rep.to_dict()},
+            )
+        )
+    model = parse_mission(text, source)
+    plan = compile_plan(model)
+    return Mission(
+        model,
+        plan,
+        text,
+        source,
+        hashlib.sha256(text.encode()).hexdigest(),
+        [str(p) for p in rep.warnings],
+        rep.to_dict(),
+    )
+
+
+# --- sequences -----------------------------------------------------------------------------------
+
+
+@dataclass
+class CmdStep:
+    code: c.CommandCode
+    p1: float = 0.0
+    p2: float = 0.0
+    deadline: float | None = None
+
+
+@dataclass
+class WaitStep:
+    what: str
+    pred: Callable[[float], bool]
+    timeout: float | None = None
+    """None: wait forever (until the sequence is superseded)."""
+
+
+@dataclass
+class CallStep:
+    fn: Callable[[float], None]
+
+
+SeqStep = CmdStep | WaitStep | CallStep
+
+
+@dataclass
+class Sequence:
+    """Steps run in order by :meth:`StationModel.tick`; ``on_fail(reason, now)`` on a refusal or
+    timeout, ``on_done(now)`` after the last step."""
+
+    name: str
+    steps: list[SeqStep]
+    on_done: Callable[[float], None]
+    on_fail: Callable[[str, float], None]
+    k: int = 0
+    batch: Batch | None = None
+    t_step: float = 0.0
+
+
+# --- the model -----------------------------------------------------------------------------------
+
+
+class StationModel:
+    def __init__(
+        self,
+        cfg: StationConfig,
+        outbox: Outbox,
+        now: float,
+        mission: Mission | None = None,
+        epoch: int | None = None,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
+        self.cfg = cfg
+        self.out = outbox
+        self.t0 = now
+        self.epoch = int(epoch if epoch is not None else time.time_ns() // 1_000_000) & 0x7FFFFFFF
+        self._wall = wall
+        self.machine = Machine(since=now)
+        self.tracker = CommandTracker()
+        self.events: deque[api.StationEvent] = deque(maxlen=EVENTS_KEPT)
+        self._event_seq = 0
+        self.decisions: dict[int, api.Decision] = {}
+        self._decision_args: dict[int, tuple[dict[int, Any], float]] = {}
+        self._decision_seq = 0
+        self._scheduled: list[tuple[float, int]] = []
+        self.mission: Mission | None = None
+        self.registry = Registry([])
+        self.live: LiveReference | None = None
+        self.planner = None
+        self.streaming = False
+        self.seq: Sequence | None = None
+        self.preflight_report: api.PreflightReport | None = None
+        self.after_takeoff = Ev.PAUSE
+        self.payload_pos: tuple[float, float, float] | None = None
+        self.params_diff: Mapping[int, list[str]] | None = None
+        self._land_sent = False
+        self._land_seen = False
+        if mission is not None:
+            self._install(mission, now)
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def mission_time(self, now: float) -> float:
+        return now - self.t0
+
+    def emit(
+        self,
+        severity: int,
+        code: str,
+        text: str,
+        now: float,
+        source: str = "station",
+        drone: int | None = None,
+    ) -> api.StationEvent:
+        self._event_seq += 1
+        ev = api.StationEvent(
+            seq=self._event_seq,
+            t=self.mission_time(now),
+            wall=self._wall(),
+            severity=severity,
+            source=source,
+            code=code,
+            text=text,
+            drone=drone,
+        )
+        self.events.append(ev)
+        self.out.emit(ev)
+        return ev
+
+    def _fire(self, ev: Ev, now: float, cause: str = "") -> Step:
+        step = self.machine.fire(ev, now, cause)
+        if step.ok and step.state is not step.previous:
+            self.emit(5, "state", f"{step.previous.value} → {step.state.value}: {step.cause}", now)
+        return step
+
+    def _require(self, ev: Ev, now: float) -> None:
+        if not self.machine.allowed(ev):
+            raise refused(self.machine.fire(ev, now).reason)
+
+    def _transition(self, step: Step) -> api.Transition:
+        return api.Transition(state=step.state, previous=step.previous, cause=step.cause)
+
+    @property
+    def ids(self) -> list[int]:
+        return self.registry.ids
+
+    def _install(self, m: Mission, now: float) -> None:
+        self.mission = m
+        self.registry = Registry(list(m.model.ids))
+        self.live = LiveReference(m.plan)
+        self.planner = None
+        self.preflight_report = None
+        self.emit(
+            6,
+            "mission",
+            f"mission {m.model.name} loaded from {m.source} "
+            f"(sha256 {m.sha256[:12]}, {len(m.text)} bytes)",
+            now,
+        )
+
+    # --- inputs from the bus and the mocap ------------------------------------------------------
+
+    def on_telemetry(self, drone: int, tel: c.Telemetry, now: float) -> None:
+        if drone in self.registry:
+            self.registry.on_telemetry(drone, tel, now)
+
+    def on_observer(self, drone: int, obs: c.Observer, now: float) -> None:
+        if drone in self.registry:
+            self.registry.on_observer(drone, obs, now)
+
+    def on_event(self, drone: int, ev: c.Event, now: float) -> None:
+        if drone not in self.registry:
+            return
+        self.registry.on_event(drone, ev)
+        self.emit(ev.severity, ev.code.name.lower(), ev.text, now, f"drone {drone}", drone)
+
+    def on_ack(self, drone: int, ack: c.Ack, now: float) -> None:
+        out = self.tracker.on_ack(drone, ack, now)
+        if out is None:
+            return
+        if drone in self.registry:
+            r = self.registry[drone]
+            r.acks += 1
+            if not out.ok:
+                r.last_error = out.describe()
+        self._outcome(out, now)
+
+    def on_mocap_pose(self, drone: int, pos, quat, valid: bool, now: float) -> None:
+        if drone in self.registry:
+            self.registry.on_mocap(drone, pos, quat, valid, now)
+
+    def on_mocap_health(self, drone: int, health: api.MocapHealth, now: float) -> None:
+        if drone not in self.registry:
+            return
+        r = self.registry[drone]
+        if health.state != r.mocap_health.state:
+            sev = 6 if health.state == "OK" else (4 if health.state == "WARN" else 2)
+            self.emit(
+                sev,
+                "mocap",
+                f"drone {drone} mocap {r.mocap_health.state} → "
+                f"{health.state}{': ' + health.reason if health.reason else ''}",
+                now,
+                "mocap",
+                drone,
+            )
+        r.mocap_health = health
+
+    def on_payload_pose(self, pos, now: float) -> None:
+        self.payload_pos = tuple(map(float, pos))  # type: ignore[assignment]
+
+    # --- commands -------------------------------------------------------------------------------
+
+    def _send_all(self, step: CmdStep, now: float, tag: str) -> Batch:
+        batch = Batch(step.code, tuple(self.ids))
+        for i in self.ids:
+            self.tracker.submit(
+                i, c.Command(step.code, step.p1, step.p2), now, step.deadline, tag=tag
+            )
+        self._flush(now)
+        return batch
+
+    def _flush(self, now: float) -> None:
+        send, expired = self.tracker.due(now)
+        for p in send:
+            self._send(p)
+        for out in expired:
+            self._outcome(out, now)
+
+    def _send(self, p: Pending) -> None:
+        if p.copies > 1 and p.drone in self.registry:
+            self.registry[p.drone].retries += 1
+        self.out.send_command(p.drone, p.seq, p.command)
+
+    def _outcome(self, out: Outcome, now: float) -> None:
+        if not out.ok:
+            self.emit(3, "command", out.describe(), now, f"drone {out.drone}", out.drone)
+        seq = self.seq
+        batch = seq.batch if seq is not None and out.tag == seq.name else None
+        if batch is not None and out.drone in batch.drones and out.code == batch.code:
+            batch.outcomes[out.drone] = out
+
+    # --- sequences ------------------------------------------------------------------------------
+
+    def _run(self, seq: Sequence, now: float) -> None:
+        if self.seq is not None:
+            self.tracker.cancel(lambda p, name=self.seq.name: p.tag == name)
+        self.seq = seq
+        seq.t_step = now
+        self._advance(now)
+
+    def _advance(self, now: float) -> None:
+        while (seq := self.seq) is not None:
+            if seq.k >= len(seq.steps):
+                self.seq = None
+                seq.on_done(now)
+                return
+            st = seq.steps[seq.k]
+            if isinstance(st, CallStep):
+                st.fn(now)
+                if self.seq is not seq:
+                    return
+            elif isinstance(st, CmdStep):
+                if seq.batch is None:
+                    seq.batch = self._send_all(st, now, seq.name)
+                    if self.seq is not seq:
+                        return
+                if not seq.batch.done:
+                    return
+                if not seq.batch.ok:
+                    self.seq = None
+                    seq.on_fail("; ".join(seq.batch.failures()), now)
+                    return
+                seq.batch = None
+            elif not st.pred(now):
+                if st.timeout is not None and now - seq.t_step > st.timeout:
+                    self.seq = None
+                    seq.on_fail(f"timed out after {st.timeout:.0f} s waiting for {st.what}", now)
+                return
+            seq.k += 1
+            seq.t_step = now
+
+    # --- flight procedures ----------------------------------------------------------------------
+
+    def _arm_steps(self) -> list[SeqStep]:
+        return [CmdStep(c.CommandCode.SET_MODE, float(GUIDED)), CmdStep(c.CommandCode.ARM)]
+
+    def _airborne(self, now: float) -> bool:
+        h = self.cfg.handover - 0.05
+        return all((z := self.registry.z(i)) is not None and z > h for i in self.ids)
+
+    def _takeoff_steps(self) -> list[SeqStep]:
+        from groundstation.companion.harness import handover_time
+
+        assert self.mission is not None and self.live is not None
+        plan, live = self.mission.plan, self.live
+        t_hand = handover_time(plan, self.cfg.handover)
+        t_settle: list[float] = [0.0]
+
+        def begin_stream(now: float) -> None:
+            live.clock.jump(self.mission_time(now), t_hand, 0.0)
+            self.streaming = True
+            t_settle[0] = now
+
+        def go(now: float) -> None:
+            live.clock.set_rate(self.mission_time(now), 1.0, self.cfg.ramp)
+            self.emit(6, "control", f"force control on: flying the plan from τ={t_hand:.2f} s", now)
+
+        return [
+            CmdStep(c.CommandCode.TAKEOFF, self.cfg.handover),
+            WaitStep(
+                f"every drone above {self.cfg.handover - 0.05:.2f} m",
+                self._airborne,
+                self.cfg.airborne_timeout,
+            ),
+            WaitStep(
+                "the flight controllers' hover to settle",
+                lambda now, t=[None]: _elapsed(t, now, self.cfg.settle),
+            ),
+            CallStep(begin_stream),
+            WaitStep("the first setpoints", lambda now: now - t_settle[0] >= 0.15),
+            CmdStep(c.CommandCode.START_CONTROL),
+            CallStep(go),
+        ]
+
+    def _fail(self, what: str) -> Callable[[str, float], None]:
+        def fail(reason: str, now: float) -> None:
+            self.emit(2, "sequence", f"{what} failed: {reason}", now)
+            airborne = self.machine.state in AIRBORNE or self.machine.state is TeamState.ARMED
+            self._fire(Ev.FAILED, now, f"{what} failed: {reason}")
+            if airborne:
+                self._land_all(now, "after a failed " + what)
+
+        return fail
+
+    def _land_all(self, now: float, why: str) -> None:
+        """LAND to every drone (retried until acked, generous deadline), stop streaming."""
+        self.streaming = False
+        self._land_sent = True
+
+        def landed(now: float) -> bool:
+            return all(not self.registry.armed(i) for i in self.ids)
+
+        def done(now: float) -> None:
+            if self.machine.state is TeamState.LANDING:
+                self._fire(Ev.LANDED, now, "every drone disarmed")
+
+        self._run(
+            Sequence(
+                "land",
+                [
+                    CmdStep(c.CommandCode.LAND, deadline=30.0),
+                    WaitStep("every drone to disarm", landed, self.cfg.land_timeout),
+                ],
+                done,
+                lambda r, now: self.emit(1, "land", f"landing {why}: {r}", now),
+            ),
+            now,
+        )
+
+    def _on_armed(self, then: Callable[[float], None] | None = None) -> Callable[[float], None]:
+        def done(now: float) -> None:
+            self._fire(Ev.ARMED, now, "every drone armed in GUIDED")
+            if then is not None:
+                then(now)
+
+        return done
+
+    def _start_takeoff(self, now: float) -> None:
+        self._fire(Ev.TAKEOFF, now, "take-off: flight controllers to the handover height")
+        self._run(
+            Sequence("takeoff", self._takeoff_steps(), lambda now: None, self._fail("take-off")),
+            now,
+        )
+
+    # --- the API --------------------------------------------------------------------------------
+
+    def request(self, verb: api.Verb, req: api.Request, now: float) -> Any:
+        """Serve one API call: its result model, or :class:`ApiError` with reasons."""
+        fn = getattr(self, f"_api_{verb.value}", None)
+        if fn is None:
+            raise refused(f"verb {verb.value} is not served", code="unknown_verb")
+        return fn(req, now)
+
+    def _api_status(self, req: api.Empty, now: float) -> api.TeamStatus:
+        return self.status(now)
+
+    def _api_drones(self, req: api.Empty, now: float) -> api.DroneStates:
+        return api.DroneStates(t=self.mission_time(now), drones=self.registry.statuses(now))
+
+    def _api_events(self, req: api.EventsRequest, now: float) -> dict[str, Any]:
+        evs = [e for e in self.events if e.seq > req.after][: req.limit]
+        return {"events": [e.model_dump(mode="json") for e in evs]}
+
+    def _api_upload_mission(self, req: api.UploadMission, now: float) -> api.MissionInfo:
+        self._require(Ev.LOAD, now)
+        m = accept_mission(req.text, req.filename)
+        self._fire(Ev.LOAD, now, f"mission {m.model.name} loaded")
+        self._install(m, now)
+        return m.info()
+
+    def _api_load_mission(self, req: api.LoadMission, now: float) -> api.MissionInfo:
+        self._require(Ev.LOAD, now)
+        from pathlib import Path
+
+        p = Path(req.path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise refused(
+                f"cannot read {req.path} on the station: {e}", code="invalid_mission"
+            ) from e
+        return self._api_upload_mission(api.UploadMission(text=text, filename=str(p)), now)
+
+    def _api_validate(self, req: api.ValidateRequest, now: float) -> api.ValidationResult:
+        from groundstation.mission.validate import validate_text
+
+        if req.text is None:
+            if self.mission is None:
+                raise refused("no mission loaded: upload one or pass text to validate")
+            text, source = self.mission.text, self.mission.source
+        else:
+            text, source = req.text, req.filename
+        rep = validate_text(text, source)
+        return api.ValidationResult(
+            valid=rep.ok,
+            source=source,
+            errors=[str(p) for p in rep.errors],
+            warnings=[str(p) for p in rep.warnings],
+            report=rep.to_dict(),
+            sha256=hashlib.sha256(text.encode()).hexdigest(),
+        )
+
+    def run_preflight(self, now: float) -> api.PreflightReport:
+        m = self.mission
+        start = None
+        fence = None
+        if m is not None:
+            ref0 = m.plan.sample(0.0)
+            start = {i: ref0.pos[k] for k, i in enumerate(self.ids)}
+            g = m.model.safety.geofence
+            fence = (g.lo, g.hi)
+        rep = run_preflight(
+            PreflightInputs(
+                self.registry,
+                None if m is None else True,
+                (),
+                m.warnings if m else (),
+                start,
+                fence,
+                self.payload_pos,
+                self.params_diff,
+                self.cfg.mocap_required,
+            ),
+            self.mission_time(now),
+            self.cfg.preflight,
+        )
+        self.preflight_report = rep
+        return rep
+
+    def _api_preflight(self, req: api.Empty, now: float) -> api.PreflightReport:
+        self._require(Ev.PREFLIGHT, now)
+        self._fire(Ev.PREFLIGHT, now, "preflight checks")
+        rep = self.run_preflight(now)
+        if rep.ok:
+            self._fire(
+                Ev.PREFLIGHT_PASSED, now, f"preflight passed ({len(rep.warnings())} warnings)"
+            )
+        else:
+            fails = [
+                f"{'drone ' + str(i.drone) + ' ' if i.drone else ''}{i.name}: {i.detail}"
+                for i in rep.failures()
+            ]
+            self._fire(Ev.PREFLIGHT_FAILED, now, "preflight failed: " + "; ".join(fails[:4]))
+        return rep
+
+    def _check_ready(self, now: float) -> None:
+        rep = self.run_preflight(now)
+        if not rep.ok:
+            fails = [
+                f"{'drone ' + str(i.drone) + ' ' if i.drone else ''}{i.name}: {i.detail}"
+                for i in rep.failures()
+            ]
+            self._fire(Ev.NOT_READY, now, "preflight no longer passes: " + "; ".join(fails[:4]))
+            raise refused("preflight no longer passes", fails)
+
+    def _api_arm(self, req: api.CommandRequest, now: float) -> api.Transition:
+        self._require(Ev.ARM, now)
+        self._check_ready(now)
+        step = self._fire(Ev.ARM, now, req.reason or "arming: GUIDED, ARM")
+        self._run(Sequence("arm", self._arm_steps(), self._on_armed(), self._arm_failed), now)
+        return self._transition(step)
+
+    def _arm_failed(self, reason: str, now: float) -> None:
+        self._fire(Ev.ARM_FAILED, now, f"arming failed: {reason}")
+        self._run(
+            Sequence(
+                "disarm", [CmdStep(c.CommandCode.DISARM)], lambda now: None, lambda r, now: None
+            ),
+            now,
+        )
+
+    def _takeoff_or_start(self, ev: Ev, req: api.CommandRequest, now: float) -> api.Transition:
+        state = self.machine.state
+        self.after_takeoff = Ev.TAKEOFF_DONE if ev is Ev.START else Ev.PAUSE
+        if state is TeamState.PAUSED and ev is Ev.START:
+            return self._api_resume(req, now)
+        if state is TeamState.TAKING_OFF and ev is Ev.START:
+            return self._transition(self._fire(Ev.START, now, "start: fly on after the take-off"))
+        self._require(ev, now)
+        if state is TeamState.READY:
+            self._check_ready(now)
+            prev = state
+            self._fire(Ev.ARM, now, "arming for " + ev.value)
+            self._run(
+                Sequence(
+                    "arm", self._arm_steps(), self._on_armed(self._start_takeoff), self._arm_failed
+                ),
+                now,
+            )
+            return api.Transition(
+                state=self.machine.state, previous=prev, cause=f"{ev.value}: arming first"
+            )
+        prev = self.machine.state
+        self._start_takeoff(now)
+        return api.Transition(state=self.machine.state, previous=prev, cause=self.machine.cause)
+
+    def _api_takeoff(self, req: api.CommandRequest, now: float) -> api.Transition:
+        return self._takeoff_or_start(Ev.TAKEOFF, req, now)
+
+    def _api_start(self, req: api.CommandRequest, now: float) -> api.Transition:
+        return self._takeoff_or_start(Ev.START, req, now)
+
+    def _api_pause(self, req: api.CommandRequest, now: float) -> api.Transition:
+        self._require(Ev.PAUSE, now)
+        if self.machine.state is TeamState.TAKING_OFF and self.seq is not None:
+            raise refused(
+                "the flight controllers' take-off is still running: pause once force "
+                "control is on, or land"
+            )
+        assert self.live is not None
+        self.live.clock.set_rate(self.mission_time(now), 0.0, self.cfg.ramp)
+        return self._transition(self._fire(Ev.PAUSE, now, req.reason or "operator pause"))
+
+    def _api_resume(self, req: api.CommandRequest, now: float) -> api.Transition:
+        self._require(Ev.RESUME, now)
+        assert self.live is not None and self.mission is not None
+        self.live.clock.set_rate(self.mission_time(now), 1.0, self.cfg.ramp)
+        self.after_takeoff = Ev.TAKEOFF_DONE
+        return self._transition(self._fire(Ev.RESUME, now, req.reason or "operator resume"))
+
+    def _api_land(self, req: api.CommandRequest, now: float) -> api.Transition:
+        self._require(Ev.LAND, now)
+        step = self._fire(Ev.LAND, now, req.reason or "operator land")
+        self._land_all(now, "on the operator's request")
+        return self._transition(step)
+
+    def _api_abort(self, req: api.CommandRequest, now: float) -> api.Transition:
+        self._require(Ev.ABORT, now)
+        airborne = self.machine.state in AIRBORNE or self.machine.state is TeamState.ARMED
+        step = self._fire(Ev.ABORT, now, req.reason or "operator abort")
+        if airborne:
+            self._land_all(now, "after an abort")
+        else:
+            self.seq = None
+        return self._transition(step)
+
+    def _api_emergency_stop(self, req: api.EmergencyStop, now: float) -> api.Transition:
+        if not req.confirm:
+            raise refused(
+                "emergency stop needs confirm=True: it cuts every motor at once and "
+                "drops the team and the payload"
+            )
+        self.streaming = False
+        step = self._fire(Ev.EMERGENCY_STOP, now, req.reason or "operator emergency stop")
+        self.emit(0, "emergency_stop", "EMERGENCY STOP: motors off", now)
+        self._run(
+            Sequence(
+                "estop",
+                [CmdStep(c.CommandCode.DISARM, 0.0, FORCE_DISARM, 30.0)],
+                lambda now: None,
+                lambda r, now: self.emit(0, "emergency_stop", r, now),
+            ),
+            now,
+        )
+        return self._transition(step)
+
+    def _api_reset(self, req: api.CommandRequest, now: float) -> api.Transition:
+        self._require(Ev.RESET, now)
+        armed = [i for i in self.ids if self.registry.armed(i)]
+        if armed:
+            raise refused(
+                f"drones {armed} are still armed: land (or wait for them to disarm) before reset"
+            )
+        self.seq = None
+        self.streaming = False
+        if self.mission is not None:
+            self.live = LiveReference(self.mission.plan)
+        self.planner = None
+        return self._transition(self._fire(Ev.RESET, now, req.reason or "reset"))
+
+    # --- formation and leader moves -------------------------------------------------------------
+
+    def _new_planner(self, now: float):
+        from groundstation.core.planning.live import FormationPlanner
+        from groundstation.mission.validate import safety_limits
+
+        assert self.mission is not None and self.live is not None
+        m = self.mission.model
+        g, _, _ = self.live.gammas(self.mission_time(now))
+        return FormationPlanner(
+            m.team_params(),
+            m.environment(),
+            g,
+            safety_limits(m),
+            m.leader_index,
+            list(m.ids),
+            leader_ref=self.live.leader,
+            settle_s=1.0,
+        )
+
+    def _flying_check(self, what: str, now: float) -> float:
+        if self.machine.state not in (TeamState.FLYING, TeamState.PAUSED) or self.seq is not None:
+            raise refused(
+                f"{what} needs the team FLYING or PAUSED under force control "
+                f"(now {self.machine.state.value})"
+            )
+        assert self.live is not None
+        t = self.mission_time(now)
+        if self.live.gamma_live is None:
+            _, gv, _ = self.live.plan_gammas(t)
+            if float(np.abs(gv).max()) > 1e-6:
+                raise refused(
+                    f"the plan is changing formation now: {what} once its blend "
+                    "is over (or pause first)"
+                )
+        return t
+
+    def _decision(
+        self, kind: str, dec, now: float, elapsed: float, applied: bool, target=None
+    ) -> api.Decision:
+        self._decision_seq += 1
+        ids = self.ids
+        pay = dec.payload_pos
+        warnings = [f.message for f in dec.findings if f.severity != "error"]
+        out = api.Decision(
+            id=self._decision_seq,
+            kind=kind,
+            accepted=bool(dec.accepted),
+            reasons=list(dec.reasons),
+            t_start=dec.t_start,
+            t_end=dec.t_end,
+            gammas={i: tuple(map(float, dec.gammas[k])) for k, i in enumerate(ids)},
+            payload_pos=None if not np.all(np.isfinite(pay)) else tuple(map(float, pay)),
+            tensions=[float(x) if math.isfinite(x) else -1.0 for x in dec.tensions],
+            min_separation=_finite(dec.min_separation),
+            peak_thrust_fraction=_finite(dec.peak_thrust_fraction),
+            payload_lift=_finite(dec.payload_lift),
+            warnings=warnings[:10],
+            applied=applied,
+            target=None if target is None else tuple(map(float, target)),
+            elapsed_ms=1e3 * elapsed,
+        )
+        self.decisions[out.id] = out
+        while len(self.decisions) > DECISIONS_KEPT:
+            self.decisions.pop(next(iter(self.decisions)))
+        self.out.decision(out)
+        verdict = "accepted" if out.accepted else "refused: " + "; ".join(out.reasons[:3])
+        self.emit(
+            5 if out.accepted else 4,
+            "decision",
+            f"{kind} decision {out.id} {verdict}{' and applied' if applied else ''}",
+            now,
+        )
+        return out
+
+    def _api_request_formation(self, req: api.FormationRequest, now: float) -> api.Decision:
+        t = self._flying_check("a formation change", now)
+        planner = self.planner if self.live.gamma_live is not None else self._new_planner(now)
+        gammas = {int(k): v for k, v in req.gammas.items()}
+        t_cpu = time.perf_counter()
+        dec = planner.request(t, gammas, req.blend)
+        elapsed = time.perf_counter() - t_cpu
+        applied = False
+        if dec.accepted and req.apply:
+            self._commit(planner, dec)
+            applied = True
+        out = self._decision("formation", dec, now, elapsed, applied)
+        self._decision_args[out.id] = (gammas, req.blend)
+        return out
+
+    def _commit(self, planner, dec) -> None:
+        assert self.live is not None
+        planner.commit(dec)
+        self.planner = planner
+        self.live.override_gammas(planner.gammas_at)
+
+    def _api_apply_formation(self, req: api.ApplyFormation, now: float) -> api.Decision:
+        d = self.decisions.get(req.decision)
+        if d is None or req.decision not in self._decision_args:
+            raise refused(
+                f"no formation decision {req.decision} (the station keeps the last "
+                f"{DECISIONS_KEPT})"
+            )
+        if not d.accepted:
+            raise refused(f"decision {d.id} was refused; it cannot be applied", d.reasons)
+        if d.applied:
+            raise refused(f"decision {d.id} is already applied")
+        t = self.mission_time(now)
+        if req.at is not None and req.at > t + 1e-9:
+            if req.at > t + 60.0:
+                raise refused(f"apply time {req.at:.2f} s is more than 60 s ahead (now {t:.2f})")
+            self._scheduled.append((req.at, d.id))
+            self.emit(6, "decision", f"decision {d.id} scheduled for t={req.at:.2f} s", now)
+            return d
+        return self._apply_now(d.id, now)
+
+    def _apply_now(self, decision_id: int, now: float) -> api.Decision:
+        gammas, blend = self._decision_args[decision_id]
+        t = self._flying_check("applying a formation", now)
+        planner = self.planner if self.live.gamma_live is not None else self._new_planner(now)
+        t_cpu = time.perf_counter()
+        dec = planner.request(t, gammas, blend)
+        elapsed = time.perf_counter() - t_cpu
+        if not dec.accepted:
+            self._decision("formation", dec, now, elapsed, False)
+            raise refused(
+                f"decision {decision_id} no longer passes its checks at t={t:.2f} s",
+                list(dec.reasons),
+            )
+        self._commit(planner, dec)
+        self.decisions[decision_id] = self.decisions[decision_id].model_copy(
+            update={"applied": True}
+        )
+        return self._decision("formation", dec, now, elapsed, True)
+
+    def _api_goto(self, req: api.Goto, now: float) -> api.Decision:
+        if self.machine.state is not TeamState.PAUSED or self.seq is not None:
+            raise refused(
+                f"goto moves the leader while the plan holds: pause first (now "
+                f"{self.machine.state.value})"
+            )
+        assert self.live is not None and self.mission is not None
+        t = self.mission_time(now)
+        live = self.live
+        tau = live.plan_time(now)
+        leader_plan = self.mission.plan.leader_many([tau])[0][0]
+        target = np.asarray(req.target, dtype=float)
+        cur = live.leader(np.array([t]))[0][0]
+        dist = float(np.linalg.norm(target - cur))
+        s = self.mission.model.safety
+        f = self.cfg.goto_speed_fraction
+        T = req.duration or max(
+            min_jerk_duration(dist, f * s.max_speed, f * s.max_acceleration), 1.0
+        )
+        blend = live.offset_blend(t, target - leader_plan, T)
+
+        def candidate(ts):
+            p, v, a = live.leader(ts)
+            o, ov, oa = live.offset(ts)
+            bp, bv, ba = blend.at(ts)
+            return p - o + bp, v - ov + bv, a - oa + ba
+
+        planner = self.planner if live.gamma_live is not None else self._new_planner(now)
+        saved = planner.leader_ref
+        planner.set_leader(ref=candidate)
+        t_cpu = time.perf_counter()
+        try:
+            dec = planner.request(t, {}, T)
+        finally:
+            planner.set_leader(ref=saved)
+        elapsed = time.perf_counter() - t_cpu
+        applied = bool(dec.accepted and req.apply)
+        if applied:
+            live.set_offset(blend)
+        return self._decision("goto", dec, now, elapsed, applied, target)
+
+    # --- periodic -------------------------------------------------------------------------------
+
+    def tick(self, now: float) -> None:
+        """Timers: command retries and deadlines, sequences, link states, plan progress."""
+        self._flush(now)
+        for drone, old, new in self.registry.update_links(now):
+            sev = 6 if new == "ok" else (4 if new == "warn" else 2)
+            self.emit(
+                sev, "link", f"drone {drone} link {old} → {new}", now, f"drone {drone}", drone
+            )
+            if new == "lost" and self.machine.state is TeamState.READY:
+                self._fire(Ev.NOT_READY, now, f"drone {drone} link lost")
+        self._advance(now)
+        for at, did in list(self._scheduled):
+            if self.mission_time(now) >= at:
+                self._scheduled.remove((at, did))
+                try:
+                    self._apply_now(did, now)
+                except ApiError as e:
+                    self.emit(3, "decision", f"scheduled decision {did} not applied: {e}", now)
+        self._plan_progress(now)
+
+    def _plan_progress(self, now: float) -> None:
+        live, m = self.live, self.mission
+        if live is None or m is None or not self.streaming:
+            return
+        state = self.machine.state
+        tau = live.plan_time(now)
+        plan = m.plan
+        if state is TeamState.TAKING_OFF and self.seq is None and tau >= plan.takeoff_end:
+            if self.after_takeoff is Ev.PAUSE:
+                live.clock.set_rate(self.mission_time(now), 0.0, self.cfg.ramp)
+                self._fire(Ev.PAUSE, now, "take-off complete: holding (start flies the plan)")
+            else:
+                self._fire(Ev.TAKEOFF_DONE, now, "take-off complete: flying the plan")
+        elif state is TeamState.FLYING and tau >= plan.landing_start:
+            self._fire(Ev.PLAN_LANDING, now, "the plan's landing step: setting the payload down")
+        elif (
+            state is TeamState.LANDING
+            and not self._land_sent
+            and tau >= plan.setdown[1] + self.cfg.setdown_margin
+        ):
+            self._land_all(now, "after the payload set-down")
+
+    def setpoints(self, now: float) -> tuple[float, Any] | None:
+        """(mission time, Reference) to stream now, or None when the team is not streamed."""
+        if not self.streaming or self.live is None:
+            return None
+        t = self.mission_time(now)
+        return t, self.live.sample(t)
+
+    def status(self, now: float) -> api.TeamStatus:
+        t = self.mission_time(now)
+        live, m = self.live, self.mission
+        gam: dict[int, tuple[float, float, float]] = {}
+        tau, rate, phase, offset = 0.0, 0.0, "", (0.0, 0.0, 0.0)
+        if live is not None and m is not None:
+            tau, rate, _ = live.clock.at(t)
+            phase = m.plan.phase_at(tau).name
+            g, _, _ = live.gammas(t)
+            gam = {i: tuple(map(float, g[k])) for k, i in enumerate(self.ids)}
+            offset = tuple(map(float, live.offset(np.array([t]))[0][0]))
+        pf = self.preflight_report
+        return api.TeamStatus(
+            team=self.cfg.team,
+            state=self.machine.state,
+            cause=self.machine.cause,
+            since=self.machine.since - self.t0,
+            t=t,
+            epoch=self.epoch,
+            mission_time=t,
+            plan_time=tau,
+            plan_rate=rate,
+            phase=phase,
+            mission=None if m is None else m.info(),
+            gammas=gam,
+            leader_offset=offset,
+            preflight_ok=None if pf is None else pf.ok,
+            pending_commands=len(self.tracker.pending),
+            events=self._event_seq,
+        )
+
+
+def _elapsed(box: list, now: float, dt: float) -> bool:
+    if box[0] is None:
+        box[0] = now
+    return now - box[0] >= dt
+
+
+def _finite(x: float) -> float:
+    return float(x) if math.isfinite(x) else -1.0

@@ -1,0 +1,426 @@
+"""The ground-station service: the asyncio shell around :class:`StationModel`.
+
+One process beside the mocap system. It
+
+- listens on the bus (by default the hub on ``tcp/127.0.0.1:7447``; a Zenoh config file for a
+  router or TLS deployment) and feeds every drone's telemetry, observer, events and acks to the
+  model;
+- ingests mocap (NatNet, or the SITL's bus poses), checks each body's health and relays each
+  drone's pose to its companion on ``gs/<team>/drone/<id>/pose`` at once, the mocap's
+  measurement time carried in the stamp;
+- serves the API (:mod:`groundstation.bus.api`) as Zenoh queryables, answering on the loop;
+- ticks the model and streams setpoints at 50 Hz on absolute deadlines, and publishes the state
+  streams (status, drones, poses, events, decisions).
+
+Commands, acks, events and decisions travel reliably (BLOCK, INTERACTIVE_HIGH); setpoints, poses
+and the state streams at DATA priority with DROP (the newest wins). The clock is injected.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundstation.bus import api, keys
+from groundstation.bus import codec as c
+from groundstation.bus.session import AsyncBus, BusConfig, hub_config
+from groundstation.station.handler import StationApi
+from groundstation.station.model import Mission, StationConfig, StationModel, accept_mission
+
+log = logging.getLogger("groundstation.station")
+
+SETPOINT_HZ = 50.0
+STATUS_HZ = 5.0
+DRONES_HZ = 10.0
+POSES_HZ = 30.0
+
+
+@dataclass
+class MocapMap:
+    """Which mocap body is which drone (and the payload)."""
+
+    bodies: dict[int | str, int] = field(default_factory=dict)
+    """Rigid-body id or name → drone id; empty: body id = drone id."""
+    payload: int | str | None = None
+    """Rigid-body id or name of the payload, if it is tracked (default: id 100 + team index)."""
+
+    def drone_of(self, body_id: int, name: str | None) -> int | None:
+        if not self.bodies:
+            return body_id
+        if name is not None and name in self.bodies:
+            return self.bodies[name]
+        return self.bodies.get(body_id)
+
+    def is_payload(self, body_id: int, name: str | None) -> bool:
+        p = self.payload
+        return p is not None and (p == body_id or (name is not None and p == name))
+
+
+@dataclass
+class ServiceConfig:
+    station: StationConfig = field(default_factory=StationConfig)
+    bus: BusConfig = field(default_factory=hub_config)
+    mocap: str = "bus"
+    """"natnet[:PORT]" (OptiTrack NatNet on 127.0.0.1:PORT), "bus" (the SITL's bus poses,
+    not relayed: the companions already get them), or "none"."""
+    mocap_host: str = "127.0.0.1"
+    mocap_multicast: str | None = None
+    mocap_axis: str = "yup"
+    mocap_map: MocapMap = field(default_factory=lambda: MocapMap(payload=101))
+    mocap_rate_hz: float = 120.0
+    max_speed: float = 5.0
+    """m/s: a mocap jump faster than this is an outlier (rejected, counted)."""
+
+
+@dataclass
+class ServiceStats:
+    pose_latency: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
+    """s, mocap sample received → its pose published (inside the station)."""
+    poses_relayed: int = 0
+    poses_rejected: int = 0
+    unmapped_bodies: int = 0
+    malformed: dict[str, int] = field(default_factory=dict)
+    setpoint_late_max: float = 0.0
+    setpoint_ticks: int = 0
+    setpoint_skipped: int = 0
+    api_time: deque[float] = field(default_factory=lambda: deque(maxlen=5000))
+
+    def p99(self, xs: deque[float]) -> float:
+        return float(np.percentile(np.asarray(xs), 99)) if xs else float("nan")
+
+
+class _BusOutbox:
+    """The model's effects on the bus."""
+
+    def __init__(self, svc: StationService) -> None:
+        self.svc = svc
+
+    def send_command(self, drone: int, seq: int, command: c.Command) -> None:
+        svc = self.svc
+        data = c.encode(command, src=0, seq=seq, stamp_ns=svc.wall_ns())
+        svc.bus.publish(keys.command_key(svc.team, drone), data, reliable=True)
+
+    def emit(self, event: api.StationEvent) -> None:
+        log.info("[%s] %s: %s", event.source, event.code, event.text)
+        self.svc._publish_json(api.Stream.EVENTS, event, reliable=True)
+
+    def decision(self, decision: api.Decision) -> None:
+        self.svc._publish_json(api.Stream.DECISIONS, decision, reliable=True)
+        self.svc._status_dirty = True
+
+
+class StationService:
+    """``await StationService(cfg, mission).run(stop)``."""
+
+    def __init__(
+        self,
+        cfg: ServiceConfig,
+        mission: Mission | str | Path | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
+        self.cfg = cfg
+        self.team = cfg.station.team
+        keys.team_wildcard(self.team, keys.Kind.POSE)  # validates the team name
+        self.clock = clock
+        self.wall_ns = wall_ns
+        if isinstance(mission, (str, Path)):
+            p = Path(mission)
+            mission = accept_mission(p.read_text(encoding="utf-8"), str(p))
+        self._mission = mission
+        self.stats = ServiceStats()
+        self.bus: AsyncBus = None  # type: ignore[assignment]
+        self.model: StationModel = None  # type: ignore[assignment]
+        self.api: StationApi = None  # type: ignore[assignment]
+        self._sp_stampers: dict[int, c.Stamper] = {}
+        self._pose_stampers: dict[int, c.Stamper] = {}
+        self._health: dict[int, Any] = {}
+        self._status_dirty = True
+        self._queryable = None
+        self._mocap_source = None
+        self._last_state = None
+        self.ready = asyncio.Event()
+
+    # --- publishing -----------------------------------------------------------------------------
+
+    def _publish_json(self, stream: api.Stream, body: Any, reliable: bool = False) -> None:
+        if self.bus is not None:
+            self.bus.publish(
+                api.stream_key(self.team, stream),
+                body.model_dump_json().encode(),
+                reliable=reliable,
+            )
+
+    def _publish_setpoints(self, now: float) -> None:
+        out = self.model.setpoints(now)
+        if out is None:
+            return
+        t, ref = out
+        for k, i in enumerate(self.model.ids):
+            st = self._sp_stampers.setdefault(i, c.Stamper(0, self.wall_ns))
+            sp = c.Setpoint(
+                tuple(map(float, ref.pos[k])),
+                tuple(map(float, ref.vel[k])),
+                tuple(map(float, ref.acc[k])),
+                float(ref.yaw[k]),
+                float(t),
+            )  # type: ignore[arg-type]
+            try:
+                data = st.encode(sp)
+            except c.CodecError as e:
+                log.error("setpoint for drone %d not sent: %s", i, e)
+                continue
+            self.bus.publish(keys.setpoint_key(self.team, i), data)
+
+    # --- bus input ------------------------------------------------------------------------------
+
+    def _decode(self, key: str, data: bytes, expect: type) -> tuple[int, c.Header, Any] | None:
+        try:
+            drone = keys.parse_drone_key(key).drone
+            h, body = c.decode(data, expect)
+        except (c.CodecError, keys.BusKeyError) as e:
+            name = type(e).__name__
+            self.stats.malformed[name] = self.stats.malformed.get(name, 0) + 1
+            return None
+        return drone, h, body
+
+    def _on_telemetry(self, key: str, data: bytes) -> None:
+        if got := self._decode(key, data, c.Telemetry):
+            self.model.on_telemetry(got[0], got[2], self.clock())
+
+    def _on_observer(self, key: str, data: bytes) -> None:
+        if got := self._decode(key, data, c.Observer):
+            self.model.on_observer(got[0], got[2], self.clock())
+
+    def _on_event(self, key: str, data: bytes) -> None:
+        if got := self._decode(key, data, c.Event):
+            self.model.on_event(got[0], got[2], self.clock())
+
+    def _on_ack(self, key: str, data: bytes) -> None:
+        if got := self._decode(key, data, c.Ack):
+            self.model.on_ack(got[0], got[2], self.clock())
+            self._status_dirty = True
+
+    # --- API ------------------------------------------------------------------------------------
+
+    def _on_query(self, query: Any) -> None:
+        """Zenoh's thread: hand the query to the loop, which answers it and drops it."""
+        key = str(query.key_expr)
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            self._loop.call_soon_threadsafe(self._answer, query, key, payload)
+        except RuntimeError:  # loop closed
+            query.drop()
+
+    def _answer(self, query: Any, key: str, payload: bytes) -> None:
+        t0 = time.perf_counter()
+        try:
+            verb = key.rsplit("/", 1)[-1]
+            query.reply(key, self.api.handle(verb, payload))
+        except Exception:
+            log.exception("cannot answer %s", key)
+        finally:
+            query.drop()
+        self.stats.api_time.append(time.perf_counter() - t0)
+        self._status_dirty = True
+
+    # --- mocap ----------------------------------------------------------------------------------
+
+    def _make_mocap(self) -> Any:
+        spec = self.cfg.mocap
+        if spec == "none":
+            return None
+        if spec == "bus":
+            from groundstation.mocap.ingest import BusPoseSource
+
+            return BusPoseSource(self.bus, self.team, clock=self.clock)
+        kind, _, port = spec.partition(":")
+        if kind != "natnet":
+            raise ValueError(f"mocap source {spec!r}: expected natnet[:PORT], bus or none")
+        from groundstation.mocap.ingest import NatNetSource
+
+        return NatNetSource(
+            host=self.cfg.mocap_host,
+            port=int(port or 1511),
+            multicast=self.cfg.mocap_multicast,
+            axis=self.cfg.mocap_axis,
+            clock=self.clock,
+        )
+
+    def _health_of(self, drone: int) -> Any:
+        h = self._health.get(drone)
+        if h is None:
+            from groundstation.mocap.health import BodyHealth, HealthConfig
+
+            h = BodyHealth(
+                drone, HealthConfig(nominal_hz=self.cfg.mocap_rate_hz, max_speed=self.cfg.max_speed)
+            )
+            self._health[drone] = h
+        return h
+
+    def _on_samples(self, samples: list) -> None:
+        """Mocap samples (one frame): relay each accepted drone pose at once, then bookkeeping."""
+        relay = self.cfg.mocap not in ("bus", "none")
+        mmap = self.cfg.mocap_map
+        now = self.clock()
+        wall = self.wall_ns()
+        for s in samples:
+            if mmap.is_payload(s.body_id, s.name):
+                if s.valid:
+                    self.model.on_payload_pose(s.pos, now)
+                    if relay:
+                        st = self._pose_stampers.setdefault(0, c.Stamper(0, self.wall_ns))
+                        self.bus.publish(keys.payload_pose_key(self.team), st.encode(c.Pose(s.pos)))
+                continue
+            drone = mmap.drone_of(s.body_id, s.name)
+            if drone is None or drone not in self.model.registry:
+                self.stats.unmapped_bodies += 1
+                continue
+            if not self._health_of(drone).update(s, now):
+                self.stats.poses_rejected += 1
+                continue
+            if relay and s.valid:
+                st = self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns))
+                age = max(now - s.t_rx, 0.0) + max(getattr(s, "latency", 0.0), 0.0)
+                data = c.encode(
+                    c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=wall - int(age * 1e9)
+                )
+                st.seq = (st.seq + 1) & 0xFFFFFFFF
+                self.bus.publish(keys.pose_key(self.team, drone), data)
+                self.stats.poses_relayed += 1
+                self.stats.pose_latency.append(self.clock() - s.t_rx)
+            self.model.on_mocap_pose(drone, s.pos, s.quat, s.valid, now)
+
+    def _check_health(self, now: float) -> None:
+        for drone, h in self._health.items():
+            h.check(now)
+            self.model.on_mocap_health(drone, _health_model(h), now)
+
+    # --- loops ----------------------------------------------------------------------------------
+
+    async def _control_loop(self, stop: asyncio.Event) -> None:
+        """Tick and stream setpoints at 50 Hz on absolute deadlines (late ticks skipped)."""
+        period = 1.0 / SETPOINT_HZ
+        t0 = self.clock()
+        k = 0
+        st = self.stats
+        while not stop.is_set():
+            now = self.clock()
+            st.setpoint_late_max = max(st.setpoint_late_max, now - (t0 + k * period))
+            self.model.tick(now)
+            self._publish_setpoints(now)
+            st.setpoint_ticks += 1
+            if self.model.machine.state is not self._last_state:
+                self._last_state = self.model.machine.state
+                self._status_dirty = True
+            k += 1
+            behind = int((self.clock() - t0) / period) - k
+            if behind > 0:
+                st.setpoint_skipped += behind
+                k += behind
+            await asyncio.sleep(max(0.0, t0 + k * period - self.clock()))
+
+    async def _stream_loop(self, stop: asyncio.Event) -> None:
+        period = 1.0 / POSES_HZ
+        n = 0
+        while not stop.is_set():
+            now = self.clock()
+            self._publish_json(api.Stream.POSES, self._pose_frame(now))
+            if n % round(POSES_HZ / DRONES_HZ) == 0:
+                self._check_health(now)
+                self._publish_json(
+                    api.Stream.DRONES,
+                    api.DroneStates(
+                        t=self.model.mission_time(now), drones=self.model.registry.statuses(now)
+                    ),
+                )
+            if self._status_dirty or n % round(POSES_HZ / STATUS_HZ) == 0:
+                self._status_dirty = False
+                self._publish_json(api.Stream.STATUS, self.model.status(now))
+            n += 1
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), period)
+
+    def _pose_frame(self, now: float) -> api.PoseFrame:
+        drones = []
+        for i in self.model.ids:
+            r = self.model.registry[i]
+            if r.mocap_pos is not None:
+                drones.append(
+                    api.BodyPose(id=i, pos=r.mocap_pos, quat=r.mocap_quat, valid=r.mocap_valid)
+                )
+        pay = self.model.payload_pos
+        return api.PoseFrame(
+            t=self.model.mission_time(now),
+            drones=drones,
+            payload=None if pay is None else api.BodyPose(id=0, pos=pay),
+        )
+
+    # --- life cycle -----------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Join the bus, build the model, declare the API and subscriptions (in the loop)."""
+        self._loop = asyncio.get_running_loop()
+        self.bus = AsyncBus.open(self.cfg.bus)
+        self.model = StationModel(
+            self.cfg.station,
+            _BusOutbox(self),
+            self.clock(),
+            self._mission,
+            wall=lambda: self.wall_ns() * 1e-9,
+        )
+        self.api = StationApi(self.model, self.clock)
+        t = self.team
+        for kind, fn in (
+            (keys.Kind.TELEMETRY, self._on_telemetry),
+            (keys.Kind.OBSERVER, self._on_observer),
+            (keys.Kind.EVENT, self._on_event),
+            (keys.Kind.ACK, self._on_ack),
+        ):
+            self.bus.subscribe_callback(keys.team_wildcard(t, kind), fn)
+        self._queryable = self.bus.session.declare_queryable(api.api_wildcard(t), self._on_query)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Serve until ``stop`` is set."""
+        self.open()
+        mocap = self._make_mocap()
+        try:
+            if mocap is not None:
+                await mocap.start(lambda samples: self._on_samples(samples))
+                self._mocap_source = mocap
+            self.model.emit(
+                6,
+                "started",
+                f"station for team {self.team} up (epoch "
+                f"{self.model.epoch}, mocap {self.cfg.mocap})",
+                self.clock(),
+            )
+            self.ready.set()
+            await asyncio.gather(self._control_loop(stop), self._stream_loop(stop))
+        finally:
+            if mocap is not None:
+                mocap.close()
+            if self._queryable is not None:
+                self._queryable.undeclare()
+            self.bus.close()
+
+
+def _health_model(h: Any) -> api.MocapHealth:
+    """The mocap health object's state as the API shows it."""
+    return api.MocapHealth(
+        state=h.state.name,
+        rate_hz=float(h.rate_hz),
+        latency_ms=float(h.latency_ms),
+        dropouts=int(h.dropouts),
+        outliers=int(h.outliers),
+        reason=str(h.reason or ""),
+    )

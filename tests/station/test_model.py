@@ -1,0 +1,182 @@
+"""The station's pure model in fast time: flight procedures, retries, refusals, decisions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from groundstation.bus import api
+from groundstation.bus import codec as c
+from groundstation.bus.api import ApiError
+from groundstation.bus.api import TeamState as S
+from tests.station.conftest import make_rig
+
+WIDEN = {2: (1.65, 0.95, 0.0), 3: (1.65, -0.95, 0.0)}
+SWAP = {2: (1.0, -0.6, 0.0), 3: (1.0, 0.6, 0.0)}
+
+
+def _fly_to_pause(rig) -> None:
+    assert rig.call(api.Verb.PREFLIGHT).ok
+    rig.call(api.Verb.TAKEOFF)
+    assert rig.until(lambda: rig.state() is S.PAUSED, 60), rig.model.machine.cause
+    rig.run(1.5)  # the pause ramp is over
+
+
+def test_start_flies_the_whole_plan_through_lossy_links(mission) -> None:
+    rig = make_rig(mission, loss=0.4, seed=3)
+    assert rig.call(api.Verb.PREFLIGHT).ok
+    seen = [rig.state()]
+    rig.call(api.Verb.START)
+    while rig.now < 200 and rig.state() not in (S.LANDED, S.ABORTED):
+        rig.step()
+        if rig.state() is not seen[-1]:
+            seen.append(rig.state())
+    assert seen == [S.READY, S.TAKING_OFF, S.FLYING, S.LANDING, S.LANDED], rig.model.machine.cause
+    st = rig.model.tracker.stats
+    assert rig.team.lost_copies > 5  # the link really lost copies ...
+    assert st.timeouts == 0 and st.refused == 0 and st.acked == st.sent  # ... and no command
+    assert all(not d.armed and d.pos[2] == 0.0 for d in rig.team.drones.values())
+    # each command acted on once per drone, however many copies arrived
+    assert all(d.acted == len(d.acks) for d in rig.team.drones.values())
+
+
+def test_mission_time_is_monotone_and_plan_time_freezes_while_paused(rig) -> None:
+    _fly_to_pause(rig)
+    st0 = rig.model.status(rig.now)
+    sp0 = rig.model.setpoints(rig.now)
+    rig.run(3.0)
+    st1 = rig.model.status(rig.now)
+    sp1 = rig.model.setpoints(rig.now)
+    assert st1.mission_time == pytest.approx(st0.mission_time + 3.0)
+    assert st1.plan_time == pytest.approx(st0.plan_time) and st1.plan_rate == 0.0
+    np.testing.assert_allclose(sp0[1].pos, sp1[1].pos, atol=1e-12)
+    assert np.abs(sp1[1].vel).max() == 0.0
+
+
+def test_sequence_failure_aborts_and_lands(mission) -> None:
+    rig = make_rig(mission, refuse={c.CommandCode.START_CONTROL: 2})
+    assert rig.call(api.Verb.PREFLIGHT).ok
+    rig.call(api.Verb.START)
+    assert rig.until(lambda: rig.state() is S.ABORTED, 60)
+    assert "drone 2: START_CONTROL refused" in rig.model.machine.cause
+    assert rig.until(lambda: all(not d.armed for d in rig.team.drones.values()), 60)
+    lands = {d for d, _, cmd in rig.rec.commands if cmd.code is c.CommandCode.LAND}
+    assert lands == {1, 2, 3}
+
+
+def test_a_silent_drone_times_out_and_the_team_is_landed(mission) -> None:
+    rig = make_rig(mission)
+    assert rig.call(api.Verb.PREFLIGHT).ok
+    rig.call(api.Verb.ARM)
+    assert rig.until(lambda: rig.state() is S.ARMED, 10)
+    rig.team.silent.add(3)  # drone 3's companion stops answering
+    rig.call(api.Verb.TAKEOFF)
+    assert rig.until(lambda: rig.state() is S.ABORTED, 30)
+    assert "drone 3: TAKEOFF not acknowledged" in rig.model.machine.cause
+
+
+def test_refusals_carry_reasons(rig) -> None:
+    with pytest.raises(ApiError, match="cannot arm while IDLE: run preflight"):
+        rig.call(api.Verb.ARM)
+    with pytest.raises(ApiError, match="cannot pause while IDLE"):
+        rig.call(api.Verb.PAUSE)
+    with pytest.raises(ApiError, match="needs confirm=True"):
+        rig.call(api.Verb.EMERGENCY_STOP)
+    with pytest.raises(ApiError, match="FLYING or PAUSED"):
+        rig.call(api.Verb.REQUEST_FORMATION, api.FormationRequest(gammas=WIDEN))
+    assert rig.state() is S.IDLE
+
+
+def test_preflight_failure_keeps_the_team_on_the_ground(mission) -> None:
+    rig = make_rig(mission)
+    rig.team.drones[2].pos[:2] += 1.0  # not where the mission starts it
+    rig.run(0.1)
+    rep = rig.call(api.Verb.PREFLIGHT)
+    assert not rep.ok and rig.state() is S.PREFLIGHT
+    bad = [(i.drone, i.name) for i in rep.failures()]
+    assert bad == [(2, "start_position")]
+    assert "drone 2 start_position" in rig.model.machine.cause
+    with pytest.raises(ApiError, match="cannot arm while PREFLIGHT"):
+        rig.call(api.Verb.ARM)
+
+
+def test_widen_is_accepted_and_flown_with_its_prediction(rig) -> None:
+    _fly_to_pause(rig)
+    dec = rig.call(api.Verb.REQUEST_FORMATION, api.FormationRequest(gammas=WIDEN, blend=5.0))
+    assert dec.accepted and not dec.applied, dec.reasons
+    assert dec.payload_lift > 0.3  # the wider formation raises the payload (paper exp. 1)
+    assert dec.elapsed_ms < 50
+    before = rig.model.setpoints(rig.now)[1].pos.copy()
+    rig.run(1.0)
+    np.testing.assert_allclose(rig.model.setpoints(rig.now)[1].pos, before, atol=1e-9)  # not flown
+    applied = rig.call(api.Verb.APPLY_FORMATION, api.ApplyFormation(decision=dec.id))
+    assert applied.applied and applied.accepted
+    rig.run(6.5)
+    st = rig.model.status(rig.now)
+    for i, g in WIDEN.items():
+        np.testing.assert_allclose(st.gammas[i], g, atol=1e-9)
+    pos = rig.model.setpoints(rig.now)[1].pos
+    np.testing.assert_allclose(pos[1] - pos[0], WIDEN[2], atol=1e-9)
+
+
+def test_side_swap_is_refused_for_separation_and_never_flown(rig) -> None:
+    _fly_to_pause(rig)
+    before = rig.model.setpoints(rig.now)[1].pos.copy()
+    dec = rig.call(api.Verb.REQUEST_FORMATION, api.FormationRequest(gammas=SWAP, apply=True))
+    assert not dec.accepted and not dec.applied
+    assert any("separation" in r or "apart" in r for r in dec.reasons), dec.reasons
+    with pytest.raises(ApiError, match="was refused"):
+        rig.call(api.Verb.APPLY_FORMATION, api.ApplyFormation(decision=dec.id))
+    rig.run(5.0)
+    np.testing.assert_allclose(rig.model.setpoints(rig.now)[1].pos, before, atol=1e-12)
+    assert rig.rec.decisions[-1].id == dec.id
+
+
+def test_goto_needs_a_pause_and_is_checked(rig) -> None:
+    _fly_to_pause(rig)
+    lead = np.array(rig.model.setpoints(rig.now)[1].pos[0])
+    target = tuple(lead + np.array([0.5, 0.0, 0.0]))
+    dec = rig.call(api.Verb.GOTO, api.Goto(target=target))
+    assert dec.accepted and dec.applied, dec.reasons
+    rig.run(dec.t_end - dec.t_start + 0.5)
+    np.testing.assert_allclose(rig.model.setpoints(rig.now)[1].pos[0], target, atol=1e-9)
+    far = api.Goto(target=(50.0, 0.0, 1.8))
+    dec = rig.call(api.Verb.GOTO, far)
+    assert not dec.accepted and any("geofence" in r for r in dec.reasons), dec.reasons
+    rig.call(api.Verb.RESUME)
+    with pytest.raises(ApiError, match="pause first"):
+        rig.call(api.Verb.GOTO, far)
+
+
+def test_emergency_stop_force_disarms_everyone(rig) -> None:
+    _fly_to_pause(rig)
+    tr = rig.call(api.Verb.EMERGENCY_STOP, api.EmergencyStop(confirm=True))
+    assert tr.state is S.ABORTED and rig.model.setpoints(rig.now) is None
+    rig.run(0.5)
+    disarms = [cmd for _, _, cmd in rig.rec.commands if cmd.code is c.CommandCode.DISARM]
+    assert disarms and all(cmd.p2 == 21196.0 for cmd in disarms)
+    assert all(not d.armed for d in rig.team.drones.values())
+
+
+def test_upload_refuses_an_invalid_mission_with_line_numbers(rig, mission) -> None:
+    bad = mission.text.replace("max_speed: 1.5", "max_speed: -1")
+    with pytest.raises(ApiError) as e:
+        rig.call(api.Verb.UPLOAD_MISSION, api.UploadMission(text=bad, filename="bad.yaml"))
+    assert e.value.code == "invalid_mission"
+    assert any(r.startswith("line ") and "max_speed" in r for r in e.value.reasons), e.value
+    info = rig.call(
+        api.Verb.UPLOAD_MISSION, api.UploadMission(text=mission.text, filename="a.yaml")
+    )
+    assert info.sha256 == mission.sha256 and info.drones == [1, 2, 3]
+
+
+def test_link_states_and_events(mission) -> None:
+    rig = make_rig(mission)
+    assert rig.model.registry[1].link == "ok"
+    rig.team.silent.add(1)
+    rig.run(1.2)
+    assert rig.model.registry[1].link == "warn"
+    rig.run(3.0)
+    assert rig.model.registry[1].link == "lost"
+    texts = [e.text for e in rig.rec.events if e.code == "link"]
+    assert texts[-2:] == ["drone 1 link ok → warn", "drone 1 link warn → lost"]
