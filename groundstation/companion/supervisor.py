@@ -12,6 +12,9 @@ Pure logic on an injected monotonic time ``now`` (s). States (codec.SupervisorSt
 
 Out-of-order setpoints are dropped before they get here (bus.filter); :meth:`offer` also refuses a
 setpoint whose mission time ``t`` is older than the last one, so the drone never jumps back.
+Mission time is the station's: when the station restarts (the bus filter sees its sequence begin
+again with newer stamps) the shell calls :meth:`new_epoch`, which forgets the last mission time,
+so the new station's clock (starting again near 0) is accepted; the reference itself is kept.
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ class SetpointSupervisor:
         self.stale_after = stale_after
         self.land_after = land_after
         self.extrapolate_max = extrapolate_max
+        self.epochs = 0
+        """Station restarts seen (:meth:`new_epoch` calls); not cleared by :meth:`reset`."""
         self.reset()
 
     def reset(self) -> None:
@@ -48,6 +53,12 @@ class SetpointSupervisor:
         self._hold_since = 0.0
         self.transitions: list[tuple[float, SupervisorState]] = []
         self.refused_older = 0
+        self._t_last: float | None = None
+
+    def new_epoch(self) -> None:
+        """The station restarted: forget the last mission time (its clock begins again)."""
+        self._t_last = None
+        self.epochs += 1
 
     def _go(self, now: float, state: SupervisorState) -> None:
         if state is not self.state:
@@ -58,10 +69,10 @@ class SetpointSupervisor:
         """A setpoint accepted by the bus filter arrives at ``now``; False if refused."""
         if self.state is SupervisorState.LAND:
             return False
-        if self._sp is not None and sp.t < self._sp.t:
+        if self._t_last is not None and sp.t < self._t_last:
             self.refused_older += 1
             return False
-        self._sp, self._t_rx = sp, now
+        self._sp, self._t_rx, self._t_last = sp, now, sp.t
         if sp.flags & SetpointFlags.HOLD:
             self.hold(now, Ref(sp.pos, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), sp.yaw))
             self._hold_since = float("inf")  # an explicit hold never times out into LAND

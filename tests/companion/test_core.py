@@ -137,3 +137,16 @@ def test_scheduler_sync_reanchors_on_event_ticks():
     sch.tick(0.0056 + 0.00125)  # fallback tick (grace 0.5 T): no overrun, absolute deadlines
     sch.tick(0.0081 + 0.00125)
     assert sch.next_deadline == pytest.approx(0.0031 + 3 * 0.0025) and sch.overruns == 0
+
+
+def test_supervisor_new_epoch_forgets_mission_time():
+    s = SetpointSupervisor()
+    s.offer(Setpoint((1.0, 0.0, 1.0), t=1e6), 0.0)  # one far-future mission time ...
+    assert not s.offer(Setpoint((2.0, 0.0, 1.0), t=3.0), 0.02)  # ... refuses every later one
+    s.new_epoch()  # the station restarted
+    assert s.epochs == 1 and s.reference(0.03).pos[0] == pytest.approx(1.0)  # reference kept
+    assert s.offer(Setpoint((2.0, 0.0, 1.0), t=0.0), 0.04)
+    assert not s.offer(Setpoint((3.0, 0.0, 1.0), t=-0.1), 0.05)  # and the new clock is guarded
+    assert s.reference(0.05).pos[0] == pytest.approx(2.0) and s.refused_older == 2
+    s.reset()
+    assert s.epochs == 1
