@@ -66,8 +66,9 @@ class SequenceFilter:
         self._seen.append(seq)
         self._seen_set.add(seq)
 
-    def accept(self, h: Header) -> bool:
-        """True if the message should be used; otherwise the reason is counted."""
+    def fresh(self, h: Header) -> bool:
+        """Source and age checks only (drops counted as in :meth:`accept`), leaving the sequence
+        state alone: for a receiver that answers a known message's repeat idempotently."""
         if self.expect_src is not None and h.src != self.expect_src:
             return self._drop("wrong_source")
         now = self._clock()
@@ -75,6 +76,12 @@ class SequenceFilter:
             return self._drop("stale")
         if h.stamp_ns - now > self.max_future_ns:
             return self._drop("future")
+        return True
+
+    def accept(self, h: Header) -> bool:
+        """True if the message should be used; otherwise the reason is counted."""
+        if not self.fresh(h):
+            return False
         s0, t0 = self.last_seq, self.last_stamp
         if s0 is not None and t0 is not None:
             if h.seq == s0 or (h.seq in self._seen_set and h.stamp_ns <= t0):

@@ -3,12 +3,14 @@ references to them over the bus, collecting their telemetry, events and acks.
 
 ``plan`` is anything with ``sample(t) -> Reference`` (rows = the team's drones in ``drone_ids``
 order), e.g. ``groundstation.mission.compile_plan(...)``. Setpoints go out at ``rate_hz`` on
-absolute deadlines (the asyncio timer's 1 ms granularity is fine at 50 Hz).
+absolute deadlines (the asyncio timer's 1 ms granularity is fine at 50 Hz). Commands are
+retried, byte for byte, until acked (:meth:`FlightHarness.command`).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections import defaultdict
 from collections.abc import Sequence
@@ -32,6 +34,7 @@ class FlightHarness:
         self.telemetry: dict[int, list[tuple[float, c.Telemetry]]] = defaultdict(list)
         self.events: dict[int, list[c.Event]] = defaultdict(list)
         self._acks: dict[int, dict[int, c.Ack]] = defaultdict(dict)
+        self._waiting: dict[tuple[int, int], asyncio.Future[c.Ack]] = {}
         for kind, fn in (
             (keys.Kind.TELEMETRY, self._on_tel),
             (keys.Kind.EVENT, self._on_event),
@@ -55,25 +58,43 @@ class FlightHarness:
 
     def _on_ack(self, key: str, data: bytes) -> None:
         if got := self._decode(key, data):
-            self._acks[got[0]][got[1].cmd_seq] = got[1]
+            drone, ack = got
+            self._acks[drone][ack.cmd_seq] = ack
+            fut = self._waiting.get((drone, ack.cmd_seq))
+            if fut is not None and not fut.done():
+                fut.set_result(ack)
 
     def latest(self, drone: int) -> c.Telemetry | None:
         tel = self.telemetry.get(drone)
         return tel[-1][1] if tel else None
 
     async def command(
-        self, drone: int, code: c.CommandCode, p1: float = 0.0, timeout: float = 3.0
+        self,
+        drone: int,
+        code: c.CommandCode,
+        p1: float = 0.0,
+        timeout: float = 5.0,
+        retry: float = 0.25,
     ) -> c.Ack | None:
-        """Send a command and wait for its ack (None on timeout)."""
+        """Send a command and wait for its ack (None on timeout).
+
+        The same message (same seq and stamp, so the companion answers it idempotently) is sent
+        again every ``retry`` s until its ack arrives or ``timeout`` passes."""
         st = self._cmd[drone]
         seq = st.seq
-        self.bus.publish(keys.command_key(self.team, drone), st.encode(c.Command(code, p1)))
+        data = st.encode(c.Command(code, p1))
+        got = asyncio.get_running_loop().create_future()
+        self._waiting[(drone, seq)] = got  # registered before the first copy goes out
+        key = keys.command_key(self.team, drone)
         t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            if seq in self._acks[drone]:
-                return self._acks[drone][seq]
-            await asyncio.sleep(0.01)
-        return None
+        try:
+            while (left := t_end - time.monotonic()) > 0:
+                self.bus.publish(key, data, reliable=True)
+                with contextlib.suppress(TimeoutError):
+                    return await asyncio.wait_for(asyncio.shield(got), min(retry, left))
+            return self._acks[drone].get(seq)
+        finally:
+            self._waiting.pop((drone, seq), None)
 
     async def command_all(self, code: c.CommandCode, p1: float = 0.0) -> list[c.Ack | None]:
         return list(await asyncio.gather(*(self.command(i, code, p1) for i in self.ids)))

@@ -29,6 +29,26 @@ Loop timing (event-driven, paced at 400 Hz):
 
 Commands (arm, disarm, mode, take-off, land) are relayed by the companion from the bus to its flight
 controller as COMMAND_LONG, and answered on the bus with the flight controller's COMMAND_ACK.
+Commands are idempotent per (sender, seq), so the station may retry until it has the ack:
+
+- A new command passes the command filter (malformed, stale > 2 s, future-stamped, replayed and
+  reordered ones are dropped; a sender restart is accepted and starts a new ledger) and is
+  recorded in a ledger of the last ``CMD_LEDGER`` commands with its answer.
+- A repeat is the recorded message byte for byte (or the newest command re-stamped, same body).
+  Answered: the recorded ack is published again. Still waiting for the flight controller: the
+  COMMAND_LONG is sent again (``confirmation`` counts the copies), but only while no other
+  command has been relayed since, so a retry never reorders commands at the flight controller.
+  Never executed twice (START_CONTROL does not reset the controller again, for one).
+- COMMAND_ACK carries no sequence number, so relayed commands wait in a FIFO per MAVLink
+  command id with one in flight at a time (SET_MODE and LAND are both DO_SET_MODE; the
+  companion's own failsafe LAND joins the same queue): an ACK answers the head of its queue.
+- No COMMAND_ACK within ``CMD_ACK_TIMEOUT`` (1.5 s, copies included) → the companion answers
+  MAV_RESULT_FAILED itself and says so in an event: the outcome is unknown (look at the
+  telemetry); the next command of that id goes out. An ACK arriving later still would be taken
+  for that next command's (a flight controller silent for 1.5 s is down or far behind).
+
+Commands, acks and events go on the bus reliably (``AsyncBus.publish(reliable=True)``); poses,
+telemetry and the observer estimates as best-effort streams.
 """
 
 from __future__ import annotations
@@ -40,7 +60,7 @@ import select
 import socket
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,8 +89,20 @@ log = logging.getLogger("groundstation.companion")
 MODE_GUIDED = 4
 MODE_LAND = 9
 MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
 MAV_RESULT_DENIED = 2
 MAV_RESULT_FAILED = 4
+MAV_RESULT_IN_PROGRESS = 5
+
+CMD_ACK_TIMEOUT = 1.5
+"""s the flight controller has to ACK a relayed command before the companion answers FAILED."""
+CMD_LEDGER = 64
+"""Commands remembered with their answers (repeats of older ones are dropped by the filter)."""
+CMD_QUEUE_MAX = 8
+"""Relayed commands waiting per MAVLink command id; more are answered TEMPORARILY_REJECTED."""
+CMD_RESEND_GAP = 0.1
+"""s between two copies of one COMMAND_LONG, however fast the station retries."""
+RELIABLE_KINDS = frozenset({keys.Kind.EVENT, keys.Kind.ACK})
 
 FALLBACK_GRACE = 0.5
 """Periods past the deadline the loop waits for a complete input before stepping on the latest."""
@@ -120,6 +152,39 @@ class Counters:
     """Force steps run on a completed input."""
     steps_fallback: int = 0
     """Force steps run on the deadline (no complete input in time)."""
+    cmd_repeats: int = 0
+    """Repeated commands answered from the ledger (or re-sent while pending), not re-executed."""
+    cmd_resent: int = 0
+    """COMMAND_LONG copies sent again for a repeat of a command still waiting for its ACK."""
+    cmd_timeouts: int = 0
+    """Relayed commands the flight controller never ACKed (answered FAILED)."""
+    cmd_conflicts: int = 0
+    """Commands dropped because their (sender, seq) was recorded with another body."""
+
+
+@dataclass
+class _Relay:
+    """A COMMAND_LONG waiting for its COMMAND_ACK; ``key`` None: the companion's own."""
+
+    key: tuple[int, int] | None
+    code: c.CommandCode | None
+    mav_cmd: int
+    params: tuple[float, ...]
+    sent: int = 0
+    order: int = 0
+    """Relay number of the first copy (the companion's relays are numbered 1, 2, ...)."""
+    t_sent: float = 0.0
+    deadline: float = float("inf")
+
+
+@dataclass
+class _Recorded:
+    """A command in the ledger: its message, and its answer once known (or its relay)."""
+
+    data: bytes
+    cmd: c.Command
+    ack: c.Ack | None = None
+    relay: _Relay | None = None
 
 
 class Companion:
@@ -167,7 +232,10 @@ class Companion:
         self.battery_v = -1.0
         self.battery_pct = -1
         self.controlling = False
-        self._pending: dict[int, tuple[int, c.CommandCode]] = {}
+        self._pending: dict[int, deque[_Relay]] = {}
+        """Relayed commands by MAVLink command id, the head in flight (module docstring)."""
+        self._ledger: OrderedDict[tuple[int, int], _Recorded] = OrderedDict()
+        self._relays = 0
         self._last_target: Any = None
         self._last_state_used: FcState | None = None
         self._sup_state = self.supervisor.state
@@ -196,18 +264,21 @@ class Companion:
         except c.CodecError as exc:
             log.warning("not published (%s): %s", kind, exc)
             return
-        self.bus.publish(keys.drone_key(self.cfg.team, self.id, kind), data)
+        self.bus.publish(
+            keys.drone_key(self.cfg.team, self.id, kind), data, reliable=kind in RELIABLE_KINDS
+        )
 
     def event(self, code: c.EventCode, text: str = "", severity: int = 6) -> None:
         log.info("event %s %s", code.name, text)
         self._publish(keys.Kind.EVENT, c.Event(severity, code, text))
 
-    def _command_long(self, command: int, *params: float) -> None:
+    def _command_long(self, command: int, *params: float, confirmation: int = 0) -> None:
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-        self._send_mav(self._mav.command_long_encode(self.id, 1, command, 0, *p))
+        self._send_mav(self._mav.command_long_encode(self.id, 1, command, confirmation, *p))
 
     def _set_mode(self, mode: int) -> None:
-        self._command_long(mavlink.MAV_CMD_DO_SET_MODE, 1.0, float(mode))
+        """The companion's own mode change, queued with the station's (its ACK is absorbed)."""
+        self._relay(_Relay(None, None, mavlink.MAV_CMD_DO_SET_MODE, (1.0, float(mode))))
 
     def _request_streams(self) -> None:
         us = int(1e6 / self.cfg.state_rate_hz)
@@ -365,19 +436,31 @@ class Companion:
         )
 
     def _fc_COMMAND_ACK(self, m: Any, now: float) -> None:
-        pending = self._pending.pop(m.command, None)
-        if pending is not None:
-            seq, code = pending
-            self._publish(keys.Kind.ACK, c.Ack(seq, code, int(m.result)))
+        q = self._pending.get(m.command)
+        if not q or int(m.result) == MAV_RESULT_IN_PROGRESS:
+            return
+        r = q.popleft()
+        if r.key is not None and r.code is not None:
+            self._answer(r.key, c.Ack(r.key[1], r.code, int(m.result)))
+        self._next_relay(m.command)
 
     # --- bus input ----------------------------------------------------------------------------
 
     def _on_setpoint(self, key: str, data: bytes) -> None:
+        restarts = self.sp_filter.stats.restarts
         got = self.sp_filter.feed(data, c.Setpoint)
         if got is None:
             return
         with self._lock:
+            if self.sp_filter.stats.restarts != restarts:  # the station restarted: its mission
+                self.supervisor.new_epoch()  # time begins again
             self.supervisor.offer(got[1], time.monotonic())  # type: ignore[arg-type]
+        if self.sp_filter.stats.restarts != restarts:
+            self.event(
+                c.EventCode.STATUSTEXT,
+                f"setpoint sender restarted: epoch {self.supervisor.epochs}",
+                5,
+            )
 
     def _on_pose(self, key: str, data: bytes) -> None:
         got = self.pose_filter.feed(data, c.Pose)
@@ -401,11 +484,36 @@ class Companion:
         self.counters.poses_forwarded += 1
 
     def _on_command(self, key: str, data: bytes) -> None:
-        got = self.cmd_filter.feed(data, c.Command)
-        if got is None:
+        try:
+            h, cmd = c.decode(data, c.Command)
+        except c.CodecError as exc:
+            self.cmd_filter.stats.dropped[f"malformed:{type(exc).__name__}"] += 1
             return
-        h, cmd = got
         assert isinstance(cmd, c.Command)
+        k = (h.src, h.seq)
+        rec = self._ledger.get(k)
+        if rec is not None and data == rec.data:  # a copy: answered whatever its age
+            self._repeat(rec)
+            return
+        if rec is not None and cmd == rec.cmd and h.seq == self.cmd_filter.last_seq:
+            if self.cmd_filter.fresh(h):  # the newest command re-stamped
+                self._repeat(rec)
+            return
+        restarts = self.cmd_filter.stats.restarts
+        if not self.cmd_filter.accept(h):
+            return
+        if self.cmd_filter.stats.restarts != restarts:
+            self._new_command_epoch()
+        elif rec is not None:  # same (sender, seq) as a recorded command, another body
+            self.counters.cmd_conflicts += 1
+            return
+        self._execute(k, data, cmd)
+
+    def _execute(self, k: tuple[int, int], data: bytes, cmd: c.Command) -> None:
+        """Run a new command once; its answer is recorded in the ledger and published."""
+        self._ledger[k] = rec = _Recorded(data, cmd)
+        while len(self._ledger) > CMD_LEDGER:
+            self._ledger.popitem(last=False)
         code = cmd.code
         relay = {
             c.CommandCode.ARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
@@ -416,10 +524,13 @@ class Companion:
         }
         if code in relay:
             mav_cmd, params = relay[code]
+            if len(self._pending.get(mav_cmd, ())) >= CMD_QUEUE_MAX:
+                self._answer(k, c.Ack(k[1], code, MAV_RESULT_TEMPORARILY_REJECTED))
+                return
             if code is c.CommandCode.LAND:
                 self._stop_control("land commanded", send_hold=False)
-            self._pending[mav_cmd] = (h.seq, code)
-            self._command_long(mav_cmd, *params)
+            rec.relay = _Relay(k, code, mav_cmd, params)
+            self._relay(rec.relay)
             return
         result = MAV_RESULT_ACCEPTED
         if code is c.CommandCode.START_CONTROL:
@@ -429,7 +540,77 @@ class Companion:
         elif code is c.CommandCode.HOLD:
             with self._lock:
                 self.supervisor.hold(time.monotonic())
-        self._publish(keys.Kind.ACK, c.Ack(h.seq, code, result))
+        self._answer(k, c.Ack(k[1], code, result))
+
+    def _repeat(self, rec: _Recorded) -> None:
+        """A recorded command again: its ack again, or (still pending) its COMMAND_LONG again."""
+        self.counters.cmd_repeats += 1
+        if rec.ack is not None:
+            self._publish(keys.Kind.ACK, rec.ack)
+            return
+        r = rec.relay
+        now = time.monotonic()
+        if (
+            r is not None
+            and r.sent > 0
+            and r.order == self._relays  # nothing relayed since: re-sending cannot reorder
+            and now - r.t_sent >= CMD_RESEND_GAP
+        ):
+            self.counters.cmd_resent += 1
+            self._send_relay(r, now)
+
+    def _answer(self, k: tuple[int, int], ack: c.Ack) -> None:
+        rec = self._ledger.get(k)
+        if rec is not None:
+            rec.ack, rec.relay = ack, None
+        self._publish(keys.Kind.ACK, ack)
+
+    def _new_command_epoch(self) -> None:
+        """The station restarted: its sequence numbers mean new commands now. Relays still in
+        flight keep their place (their ACKs must be absorbed) but are answered to nobody."""
+        self._ledger.clear()
+        for q in self._pending.values():
+            for r in q:
+                r.key = None
+
+    def _relay(self, r: _Relay) -> None:
+        q = self._pending.setdefault(r.mav_cmd, deque())
+        q.append(r)
+        if len(q) == 1:
+            self._send_relay(r, time.monotonic())
+
+    def _send_relay(self, r: _Relay, now: float) -> None:
+        if r.sent == 0:
+            self._relays += 1
+            r.order, r.deadline = self._relays, now + CMD_ACK_TIMEOUT
+        self._command_long(r.mav_cmd, *r.params, confirmation=min(r.sent, 255))
+        r.sent += 1
+        r.t_sent = now
+
+    def _next_relay(self, mav_cmd: int) -> None:
+        q = self._pending.get(mav_cmd)
+        if q:
+            self._send_relay(q[0], time.monotonic())
+        else:
+            self._pending.pop(mav_cmd, None)
+
+    def _expire_commands(self, now: float) -> None:
+        """Answer FAILED for relayed commands whose COMMAND_ACK is overdue (module docstring)."""
+        for mav_cmd, q in list(self._pending.items()):
+            if not q or now <= q[0].deadline:
+                continue
+            r = q.popleft()
+            self.counters.cmd_timeouts += 1
+            what = "own command" if r.key is None or r.code is None else f"{r.code.name} {r.key}"
+            self.event(
+                c.EventCode.STATUSTEXT,
+                f"{what}: no COMMAND_ACK {mav_cmd} from the flight controller in "
+                f"{CMD_ACK_TIMEOUT:g} s ({r.sent} sent): answered FAILED",
+                4,
+            )
+            if r.key is not None and r.code is not None:
+                self._answer(r.key, c.Ack(r.key[1], r.code, MAV_RESULT_FAILED))
+            self._next_relay(mav_cmd)
 
     # --- control ------------------------------------------------------------------------------
 
@@ -610,6 +791,7 @@ class Companion:
                 self.fc_link_up = False
                 self._stop_control("flight-controller link lost", send_hold=False)
                 self.event(c.EventCode.FC_LINK_LOST, f"no data from flight controller {self.id}", 2)
+            self._expire_commands(now)
             self._publish(keys.Kind.TELEMETRY, self.telemetry())
             self._publish(
                 keys.Kind.OBSERVER,

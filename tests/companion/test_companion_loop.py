@@ -70,11 +70,10 @@ async def _scenario() -> dict:
         # back to back, encoded just now: the copy must follow its original before the
         # setpoint stream's next message makes both merely old
         good = sp_st.encode(c.Setpoint(target, t=0.0))
-        older = c.encode(
-            c.Setpoint((5.0, 5.0, 5.0), t=0.0), src=0, seq=1, stamp_ns=c.time.time_ns()
-        )
-        for blob in (good, good, older):
-            hub.publish(k.setpoint_key("t", 2), blob)
+        # next in sequence and freshly stamped, but from earlier in the mission
+        older = sp_st.encode(c.Setpoint((5.0, 5.0, 5.0), t=0.0))
+        for blob in (good, good, older):  # reliably: three back to back, all must arrive
+            hub.publish(k.setpoint_key("t", 2), blob, reliable=True)
         await asyncio.sleep(0.5)
         out["track"] = [t for t in tel[-20:]]
         out["steps"] = (comp.counters.steps_event, comp.counters.steps_fallback)  # FC streaming
@@ -124,9 +123,10 @@ def test_companion_tracks_observes_fails_safe_and_reconnects():
     f = out["filter"]
     assert f["malformed:BadMagicError"] == 1 and f["malformed:SizeError"] == 1
     assert f["malformed:VersionError"] == 1 and f["replayed"] >= 1
-    # the forged old setpoint (low seq, fresh stamp) passes the filter as a sender restart, but
-    # the supervisor refuses its older mission time: the reference never jumps back
-    assert out["restarts"] == 1 and out["refused_older"] >= 1
+    # the setpoint of an older mission time passes the filter (newer seq and stamp), but the
+    # supervisor refuses it: the reference never jumps back (a sender restart, which starts a
+    # new mission-time epoch, is tests/companion/test_commands_retry.py's)
+    assert out["restarts"] == 0 and out["refused_older"] >= 2
     assert all(t.ref_pos[0] < 1.0 for t in track)
     ev = out["events"]
     for code in (c.EventCode.SETPOINT_STALE, c.EventCode.LANDING, c.EventCode.FC_LINK_LOST):
