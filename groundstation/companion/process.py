@@ -34,7 +34,10 @@ Commands are idempotent per (sender, seq), so the station may retry until it has
 - A new command passes the command filter (malformed, stale > 2 s, future-stamped, replayed and
   reordered ones are dropped; a sender restart is accepted and starts a new ledger) and is
   recorded in a ledger of the last ``CMD_LEDGER`` commands with its answer.
-- A repeat is the recorded message byte for byte (or the newest command re-stamped, same body).
+- A repeat is the recorded message byte for byte (answered at any age), or the same sender, seq
+  and body re-stamped: fresh, and stamped within ``CMD_RETRY_WINDOW_NS`` (10 s) of the first
+  copy. (So a station restarted within 10 s whose seq and command equal one of the previous
+  station's gets that command's recorded answer, not a second run.)
   Answered: the recorded ack is published again. Still waiting for the flight controller: the
   COMMAND_LONG is sent again (``confirmation`` counts the copies), but only while no other
   command has been relayed since, so a retry never reorders commands at the flight controller.
@@ -100,6 +103,8 @@ CMD_LEDGER = 64
 """Commands remembered with their answers (repeats of older ones are dropped by the filter)."""
 CMD_QUEUE_MAX = 8
 """Relayed commands waiting per MAVLink command id; more are answered TEMPORARILY_REJECTED."""
+CMD_RETRY_WINDOW_NS = 10_000_000_000
+"""A re-stamped copy (same sender, seq and body) is a retry if stamped within 10 s of the first."""
 CMD_RESEND_GAP = 0.1
 """s between two copies of one COMMAND_LONG, however fast the station retries."""
 RELIABLE_KINDS = frozenset({keys.Kind.EVENT, keys.Kind.ACK})
@@ -183,6 +188,7 @@ class _Recorded:
 
     data: bytes
     cmd: c.Command
+    stamp_ns: int
     ack: c.Ack | None = None
     relay: _Relay | None = None
 
@@ -495,8 +501,12 @@ class Companion:
         if rec is not None and data == rec.data:  # a copy: answered whatever its age
             self._repeat(rec)
             return
-        if rec is not None and cmd == rec.cmd and h.seq == self.cmd_filter.last_seq:
-            if self.cmd_filter.fresh(h):  # the newest command re-stamped
+        if (
+            rec is not None
+            and cmd == rec.cmd
+            and 0 <= h.stamp_ns - rec.stamp_ns <= CMD_RETRY_WINDOW_NS
+        ):  # re-stamped: a copy if fresh
+            if self.cmd_filter.fresh(h):
                 self._repeat(rec)
             return
         restarts = self.cmd_filter.stats.restarts
@@ -507,11 +517,11 @@ class Companion:
         elif rec is not None:  # same (sender, seq) as a recorded command, another body
             self.counters.cmd_conflicts += 1
             return
-        self._execute(k, data, cmd)
+        self._execute(k, data, cmd, h.stamp_ns)
 
-    def _execute(self, k: tuple[int, int], data: bytes, cmd: c.Command) -> None:
+    def _execute(self, k: tuple[int, int], data: bytes, cmd: c.Command, stamp_ns: int) -> None:
         """Run a new command once; its answer is recorded in the ledger and published."""
-        self._ledger[k] = rec = _Recorded(data, cmd)
+        self._ledger[k] = rec = _Recorded(data, cmd, stamp_ns)
         while len(self._ledger) > CMD_LEDGER:
             self._ledger.popitem(last=False)
         code = cmd.code

@@ -195,6 +195,28 @@ def test_filter_still_drops_and_a_restarted_station_is_accepted(bench):
     assert bench.to_fc() == [] and len(bench.bus.acks()) == 3
 
 
+def test_restamped_retry_of_an_older_command_is_a_copy(bench):
+    """The station (groundstation/station) re-stamps each copy and may have several commands
+    out per drone: a re-stamped copy of an older seq is a retry, not a sender restart."""
+    comp, f = bench.comp, bench.comp.cmd_filter
+    now = time.time_ns()
+    bench.send(c.encode(c.Command(CMD.TAKEOFF, 1.5), src=0, seq=0, stamp_ns=now))
+    bench.send(c.encode(c.Command(CMD.ARM), src=0, seq=1, stamp_ns=now + 1000))
+    assert [m.command for m in bench.to_fc()] == [NAV_TAKEOFF, ARM_DISARM]
+    bench.ack(ARM_DISARM)
+    bench.send(c.encode(c.Command(CMD.TAKEOFF, 1.5), src=0, seq=0, stamp_ns=now + 250_000_000))
+    assert bench.to_fc() == [] and f.stats.restarts == 0  # pending, but ARM was relayed since
+    bench.ack(NAV_TAKEOFF)
+    bench.send(c.encode(c.Command(CMD.TAKEOFF, 1.5), src=0, seq=0, stamp_ns=now + 500_000_000))
+    assert bench.bus.acks() == [c.Ack(1, CMD.ARM, 0)] + [c.Ack(0, CMD.TAKEOFF, 0)] * 2
+    assert bench.to_fc() == [] and f.stats.restarts == 0 and comp.counters.cmd_repeats == 2
+    # the same seq and body stamped 11 s after the first: a new station, the command runs again
+    later = now + 11_000_000_000
+    comp.cmd_filter._clock = lambda: later
+    bench.send(c.encode(c.Command(CMD.TAKEOFF, 1.5), src=0, seq=0, stamp_ns=later))
+    assert [m.command for m in bench.to_fc()] == [NAV_TAKEOFF] and f.stats.restarts == 1
+
+
 def test_old_exact_copy_is_answered_but_not_run(bench):
     """A retry keeps its first stamp: answered after the 2 s a new command may be old."""
     comp = bench.comp
