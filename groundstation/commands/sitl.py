@@ -7,6 +7,11 @@ import asyncio
 import contextlib
 import signal
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from groundstation.sitl.natnet_stream import NatNetStreamer
+    from groundstation.sitl.sim import SitlSim
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -31,6 +36,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--model", choices=("core", "rigid"), default="core", help="physics: core world or rigid"
+    )
+    mocap = parser.add_argument_group(
+        "mocap stream",
+        "besides the bus poses (which stay on), stream the mocap as an OptiTrack Motive would",
+    )
+    mocap.add_argument(
+        "--mocap",
+        type=_mocap_port,
+        default=None,
+        metavar="natnet[:PORT]",
+        help="send every mocap frame as NatNet 4.1 (rigid body ids = MAVLink system ids, payload k "
+        "= 100+k; lost bodies sent with tracking-valid cleared) by UDP to 127.0.0.1:PORT "
+        "(default 1511), and answer NatNet commands (connect, model definitions) on PORT-1",
+    )
+    mocap.add_argument(
+        "--mocap-up",
+        choices=("y", "z"),
+        default="y",
+        help="up axis of the NatNet stream: y (Motive's default) or z (default: y)",
     )
     bus = parser.add_argument_group(
         "bus",
@@ -62,6 +86,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="TEST/DEBUG ONLY, not for flight: also publish the simulator's ground truth "
         "(positions, velocities, true force disturbance) on gs/<team>/sim/truth at HZ",
     )
+
+
+def _mocap_port(spec: str) -> int:
+    from groundstation.sitl.natnet_stream import parse_mocap_spec
+
+    try:
+        return parse_mocap_spec(spec)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
+def natnet_streamer(sim: SitlSim, port: int, up: str) -> NatNetStreamer:
+    """The NatNet stream to 127.0.0.1:``port``, its command port on ``port`` - 1 if free."""
+    from groundstation.sitl.natnet_stream import NatNetStreamer
+
+    axis = "yup" if up == "y" else "zup"
+    if port > 1:
+        try:
+            return NatNetStreamer(sim, port, axis=axis, command_port=port - 1)
+        except OSError as exc:
+            print(f"{exc}; NatNet commands not served", file=sys.stderr)
+    return NatNetStreamer(sim, port, axis=axis)
 
 
 EPHEMERAL = "tcp/127.0.0.1:0"
@@ -114,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
             sim, cfg, team=args.team, speed=args.speed, truth_hz=args.debug_truth
         )
 
+    streamer = natnet_streamer(sim, args.mocap, args.mocap_up) if args.mocap else None
+
     async def main() -> int:
         await runner.open()
         loop = asyncio.get_running_loop()
@@ -133,6 +181,14 @@ def run(args: argparse.Namespace) -> int:
             print(f"mocap on the bus: gs/{args.team}/drone/<id>/pose via {where}", flush=True)
             if args.debug_truth > 0:
                 print(f"DEBUG truth on gs/{args.team}/sim/truth (not for flight)", flush=True)
+        if streamer is not None:
+            cmd = streamer.command_address
+            served = f", commands udp:{cmd[0]}:{cmd[1]}" if cmd else ""
+            print(
+                f"mocap as NatNet {streamer.version[0]}.{streamer.version[1]} "
+                f"({args.mocap_up.upper()}-up): frames to udp:127.0.0.1:{args.mocap}{served}",
+                flush=True,
+            )
         print(f"SITL running ({mode}, speed {args.speed:g}); Ctrl-C stops", flush=True)
         try:
             st = await runner.run(args.duration)
@@ -140,6 +196,8 @@ def run(args: argparse.Namespace) -> int:
             runner.close()
             if publisher is not None:
                 publisher.close()
+            if streamer is not None:
+                streamer.close()
         print(
             f"stopped after {st.wall:.1f} s: {st.periods} control periods, {st.overruns} overruns, "
             f"CPU {100 * st.cpu_fraction:.0f}% of a core",
