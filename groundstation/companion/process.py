@@ -42,10 +42,11 @@ Commands are idempotent per (sender, seq), so the station may retry until it has
   COMMAND_LONG is sent again (``confirmation`` counts the copies), but only while no other
   command has been relayed since, so a retry never reorders commands at the flight controller.
   Never executed twice (START_CONTROL does not reset the controller again, for one). A copy
-  reaches the flight controller only if no ACK came back, and a repeated ARM, LAND or
-  TAKEOFF there changes nothing; but if the first TAKEOFF did arrive (its ACK was lost), the
-  copy is answered FAILED ("can't takeoff again" while airborne, in ArduCopter and the SITL):
-  a TAKEOFF FAILED after retries is to be read against the telemetry.
+  reaches the flight controller only if no ACK came back. There a repeated ARM is ACCEPTED and
+  changes nothing; a repeated TAKEOFF while airborne changes nothing but is answered FAILED
+  ("can't takeoff again", ArduCopter and the SITL alike: a TAKEOFF FAILED after retries is to
+  be read against the telemetry); a repeated DO_SET_MODE is a no-op in ArduCopter but re-enters
+  the mode in the SITL (GUIDED: holds where it is, ending a take-off climb; LAND: restarts).
 - COMMAND_ACK carries no sequence number, so relayed commands wait in a FIFO per MAVLink
   command id with one in flight at a time (SET_MODE and LAND are both DO_SET_MODE; the
   companion's own failsafe LAND joins the same queue): an ACK answers the head of its queue.
