@@ -532,7 +532,8 @@ class Companion:
         code = cmd.code
         relay = {
             c.CommandCode.ARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
-            c.CommandCode.DISARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,)),
+            # p2 = 21196 (the station's emergency stop): disarm even in flight, motors off
+            c.CommandCode.DISARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, cmd.p2)),
             c.CommandCode.SET_MODE: (mavlink.MAV_CMD_DO_SET_MODE, (1.0, cmd.p1)),
             c.CommandCode.TAKEOFF: (mavlink.MAV_CMD_NAV_TAKEOFF, (0.0,) * 6 + (cmd.p1,)),
             c.CommandCode.LAND: (mavlink.MAV_CMD_DO_SET_MODE, (1.0, float(MODE_LAND))),

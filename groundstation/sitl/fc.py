@@ -321,6 +321,8 @@ class FlightController:
             return False
         if mode in POSITION_MODES and not self.nav_healthy(now):
             return False
+        if mode == self.mode:
+            return True  # ArduCopter's set_mode returns early: a repeat changes nothing
         pos = self._pos().copy()
         self.mode = mode
         self.landing = mode == LAND
