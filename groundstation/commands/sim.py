@@ -48,65 +48,42 @@ def _exe() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.cli"]
 
 
+def station_argv(mission: Path | str, team: str, hub: str, natnet_port: int) -> list[str]:
+    """``groundstation station`` as the simulated stack runs it (NatNet from the SITL)."""
+    return ["station", str(mission), "--team", team, "--bus-listen", hub,
+            "--mocap", f"natnet:{natnet_port}",
+            "--mocap-server", f"127.0.0.1:{natnet_port - 1}"]  # fmt: skip
+
+
+def sitl_argv(
+    mission: Path | str, team: str, hub: str, base_port: int, natnet_port: int, seed: int = 0
+) -> list[str]:
+    """``groundstation sitl``: NatNet out, no bus poses (the station relays them)."""
+    return ["sitl", str(mission), "--base-port", str(base_port), "--mocap",
+            f"natnet:{natnet_port}", "--no-bus-poses", "--seed", str(seed),
+            "--bus-connect", hub, "--team", team]  # fmt: skip
+
+
+def companion_argv(mission: Path | str, team: str, hub: str, drone: int, fc_port: int) -> list[str]:
+    fc = f"udpout:127.0.0.1:{fc_port}"
+    return ["companion", "--id", str(drone), "--mission", str(mission), "--fc", fc,
+            "--bus-connect", hub, "--team", team]  # fmt: skip
+
+
 def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
     """Station, SITL, companions (in that order: the hub first)."""
     from groundstation.commands.stack import _Proc
 
     exe = _exe()
     hub = f"tcp/127.0.0.1:{args.bus_port}"
-    bus = ["--bus-connect", hub, "--team", args.team]
-    procs = [
-        _Proc(
-            "station",
-            [
-                *exe,
-                "station",
-                str(args.mission),
-                "--team",
-                args.team,
-                "--bus-listen",
-                hub,
-                "--mocap",
-                f"natnet:{args.natnet_port}",
-            ],
-        ),
-    ]
+    m, t = args.mission, args.team
+    procs = [_Proc("station", [*exe, *station_argv(m, t, hub, args.natnet_port)])]
     time.sleep(0.3)
-    procs.append(
-        _Proc(
-            "sitl",
-            [
-                *exe,
-                "sitl",
-                str(args.mission),
-                "--base-port",
-                str(args.base_port),
-                "--mocap",
-                f"natnet:{args.natnet_port}",
-                "--seed",
-                str(args.seed),
-                *bus,
-            ],
-        )
-    )
+    sitl = sitl_argv(m, t, hub, args.base_port, args.natnet_port, args.seed)
+    procs.append(_Proc("sitl", [*exe, *sitl]))
     for k, did in enumerate(ids):
-        fc = f"udpout:127.0.0.1:{args.base_port + 1 + 10 * k}"
-        procs.append(
-            _Proc(
-                f"companion {did}",
-                [
-                    *exe,
-                    "companion",
-                    "--id",
-                    str(did),
-                    "--mission",
-                    str(args.mission),
-                    "--fc",
-                    fc,
-                    *bus,
-                ],
-            )
-        )
+        fc = args.base_port + 1 + 10 * k
+        procs.append(_Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc)]))
     return procs
 
 
@@ -136,8 +113,16 @@ async def fly_once(endpoint: str, team: str, timeout: float) -> int:
                 return 1
             await asyncio.sleep(1.0)
         say(f"preflight passed ({len(rep.warnings())} warnings); starting")
+
+        async def show_events() -> None:
+            async for ev in gs.events_stream():
+                say(f"[{ev.source}] {ev.code}: {ev.text}")
+
+        shown = asyncio.create_task(show_events())
         await gs.start()
         st = await gs.wait_for_state("LANDED", "ABORTED", timeout=3600)
+        await asyncio.sleep(0.2)
+        shown.cancel()
         say(f"flight ended {st.state.value}: {st.cause}")
         return 0 if st.state.value == "LANDED" else 1
 

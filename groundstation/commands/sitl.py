@@ -79,6 +79,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     bus.add_argument("--team", default="team1", help="team name in the bus keys")
     bus.add_argument("--no-bus", action="store_true", help="do not publish mocap on the bus")
     bus.add_argument(
+        "--no-bus-poses",
+        action="store_true",
+        help="do not publish the mocap poses on the bus (the station relays them from NatNet); "
+        "the bus still carries --debug-truth",
+    )
+    bus.add_argument(
         "--debug-truth",
         type=float,
         default=0.0,
@@ -157,7 +163,12 @@ def run(args: argparse.Namespace) -> int:
         from groundstation.sitl.publish import MocapPublisher
 
         publisher = MocapPublisher(
-            sim, cfg, team=args.team, speed=args.speed, truth_hz=args.debug_truth
+            sim,
+            cfg,
+            team=args.team,
+            speed=args.speed,
+            truth_hz=args.debug_truth,
+            poses=not args.no_bus_poses,
         )
 
     streamer = natnet_streamer(sim, args.mocap, args.mocap_up) if args.mocap else None
@@ -178,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
         mode = "mocap-direct" if args.mocap_direct else "external navigation from the companion"
         if publisher is not None:
             where = ", ".join([*cfg.connect, *cfg.listen]) or str(cfg.config_file)
-            print(f"mocap on the bus: gs/{args.team}/drone/<id>/pose via {where}", flush=True)
+            what = "truth only" if args.no_bus_poses else f"mocap gs/{args.team}/drone/<id>/pose"
+            print(f"bus: {what} via {where}", flush=True)
             if args.debug_truth > 0:
                 print(f"DEBUG truth on gs/{args.team}/sim/truth (not for flight)", flush=True)
         if streamer is not None:

@@ -54,6 +54,12 @@ def configure(p: argparse.ArgumentParser) -> None:
         default="yup",
         help="the mocap's up axis: yup (Motive's default) or zup",
     )
+    p.add_argument(
+        "--mocap-server",
+        default=None,
+        metavar="HOST:PORT",
+        help="NatNet command port to ask for the version and body names (Motive: HOST:1510)",
+    )
     p.add_argument("--mocap-rate", type=float, default=120.0, help="nominal mocap rate, Hz")
     p.add_argument(
         "--body",
@@ -85,6 +91,15 @@ def _body(s: str) -> int | str:
     return int(s) if s.isdigit() else s
 
 
+def _server(spec: str | None) -> tuple[str, int] | None:
+    if spec is None:
+        return None
+    host, sep, port = spec.rpartition(":")
+    if not sep or not port.isdigit():
+        raise SystemExit(f"--mocap-server {spec!r}: expected HOST:PORT, e.g. 127.0.0.1:1510")
+    return host, int(port)
+
+
 def build_config(args: argparse.Namespace):
     from groundstation.bus.session import DEFAULT_ENDPOINT, BusConfig
     from groundstation.station.model import StationConfig
@@ -107,6 +122,7 @@ def build_config(args: argparse.Namespace):
         mocap_host=args.mocap_host,
         mocap_multicast=args.mocap_multicast,
         mocap_axis=args.mocap_axis,
+        mocap_server=_server(args.mocap_server),
         mocap_map=MocapMap(bodies, payload),
         mocap_rate_hz=args.mocap_rate,
     )

@@ -121,7 +121,10 @@ class MocapPublisher:
         truth_hz: float = 0.0,
         truth_lp: float = 8.0,
         clock_ns=time.time_ns,
+        poses: bool = True,
     ) -> None:
+        """``poses=False``: truth only (the mocap reaches the station another way, e.g. NatNet,
+        and the station relays the poses: two publishers on one key would fight)."""
         self.sim = sim
         self.team = team
         self.speed = float(speed)
@@ -145,7 +148,8 @@ class MocapPublisher:
         self.truth_lp = float(truth_lp)
         self._d_lp: np.ndarray | None = None
         self.stats = PublishStats()
-        sim.mocap_listeners.append(self.on_mocap)
+        if poses:
+            sim.mocap_listeners.append(self.on_mocap)
         if self._truth_pub is not None:
             sim.step_listeners.append(self.on_step)
 

@@ -271,7 +271,7 @@ class StationModel:
 
     def _install(self, m: Mission, now: float) -> None:
         self.mission = m
-        self.registry = Registry(list(m.model.ids))
+        self.registry = Registry(list(m.model.ids), self.cfg.preflight.ext_nav_tolerance)
         self.live = LiveReference(m.plan)
         self.planner = None
         self.preflight_report = None
@@ -577,9 +577,9 @@ class StationModel:
                 self.params_diff,
                 self.cfg.mocap_required,
             ),
-            self.mission_time(now),
+            now,
             self.cfg.preflight,
-        )
+        ).model_copy(update={"t": self.mission_time(now)})
         self.preflight_report = rep
         return rep
 
@@ -868,7 +868,7 @@ class StationModel:
         assert self.live is not None and self.mission is not None
         t = self.mission_time(now)
         live = self.live
-        tau = live.plan_time(now)
+        tau = live.plan_time(self.mission_time(now))
         leader_plan = self.mission.plan.leader_many([tau])[0][0]
         target = np.asarray(req.target, dtype=float)
         cur = live.leader(np.array([t]))[0][0]
@@ -927,7 +927,7 @@ class StationModel:
         if live is None or m is None or not self.streaming:
             return
         state = self.machine.state
-        tau = live.plan_time(now)
+        tau = live.plan_time(self.mission_time(now))
         plan = m.plan
         if state is TeamState.TAKING_OFF and self.seq is None and tau >= plan.takeoff_end:
             if self.after_takeoff is Ev.PAUSE:

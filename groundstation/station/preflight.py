@@ -28,6 +28,9 @@ class PreflightConfig:
     """m, a drone higher than this is not on the ground."""
     ext_nav_tolerance: float = 0.10
     """m, flight controller's position against the mocap's."""
+    ext_nav_settle: float = 2.0
+    """s the two must have agreed (the flight controller's EKF has fused the external
+    navigation for a while: ArduPilot refuses GUIDED before)."""
     battery_min_pct: int = 30
     battery_min_v: float = 10.5
     """V, for a 3S pack; −1 telemetry means unknown (a warning)."""
@@ -85,11 +88,14 @@ def _drone_items(inp: PreflightInputs, cfg: PreflightConfig, i: int, now: float)
         yield _item("ext_nav", False, "no fresh position from the flight controller", i)
     elif r.mocap_pos is not None:
         d = math.dist(st.pos, r.mocap_pos)
+        since = r.nav_agree_since
+        agreed = 0.0 if since is None else now - since
         yield _item(
             "ext_nav",
-            d <= cfg.ext_nav_tolerance,
+            d <= cfg.ext_nav_tolerance and agreed >= cfg.ext_nav_settle,
             f"flight controller position {100 * d:.1f} cm from the mocap's "
-            f"(limit {100 * cfg.ext_nav_tolerance:.0f} cm)",
+            f"(limit {100 * cfg.ext_nav_tolerance:.0f} cm), agreeing for {agreed:.1f} s "
+            f"(needs {cfg.ext_nav_settle:.1f} s)",
             i,
         )
     else:

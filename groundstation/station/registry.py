@@ -7,6 +7,7 @@ Link state follows MAVProxy's swarm panel: ``ok`` while telemetry is fresh, ``wa
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -43,6 +44,9 @@ class DroneRecord:
     retries: int = 0
     last_error: str = ""
     link: api.LinkState = "never"
+    nav_agree_since: float | None = None
+    """Since when the flight controller's position has been fresh and within the tolerance of
+    the mocap's (external navigation fused), None while it is not."""
 
     def age(self, now: float) -> float | None:
         return None if self.t_telemetry is None else now - self.t_telemetry
@@ -90,8 +94,9 @@ class DroneRecord:
 class Registry:
     """The records of a team's drones, by id, in the mission's order."""
 
-    def __init__(self, ids: list[int]) -> None:
+    def __init__(self, ids: list[int], nav_tolerance: float = 0.10) -> None:
         self.ids = list(ids)
+        self.nav_tolerance = nav_tolerance
         self.drones = {i: DroneRecord(i) for i in self.ids}
 
     def __contains__(self, drone: int) -> bool:
@@ -103,6 +108,17 @@ class Registry:
     def on_telemetry(self, drone: int, tel: c.Telemetry, now: float) -> None:
         r = self.drones[drone]
         r.telemetry, r.t_telemetry = tel, now
+        fresh = bool(tel.flags & c.TEL_STATE_FRESH)
+        agree = (
+            fresh
+            and r.mocap_pos is not None
+            and r.mocap_valid
+            and math.dist(tel.pos, r.mocap_pos) <= self.nav_tolerance
+        )
+        if not agree:
+            r.nav_agree_since = None
+        elif r.nav_agree_since is None:
+            r.nav_agree_since = now
 
     def on_observer(self, drone: int, obs: c.Observer, now: float) -> None:
         r = self.drones[drone]

@@ -75,6 +75,8 @@ class ServiceConfig:
     mocap_host: str = "127.0.0.1"
     mocap_multicast: str | None = None
     mocap_axis: str = "yup"
+    mocap_server: tuple[str, int] | None = None
+    """NatNet command port to ask for the version and body names (Motive: 1510)."""
     mocap_map: MocapMap = field(default_factory=lambda: MocapMap(payload=101))
     mocap_rate_hz: float = 120.0
     max_speed: float = 5.0
@@ -242,17 +244,20 @@ class StationService:
         if spec == "bus":
             from groundstation.mocap.ingest import BusPoseSource
 
-            return BusPoseSource(self.bus, self.team, clock=self.clock)
+            return BusPoseSource(self.bus, team=self.team, clock=self.clock)
         kind, _, port = spec.partition(":")
         if kind != "natnet":
             raise ValueError(f"mocap source {spec!r}: expected natnet[:PORT], bus or none")
         from groundstation.mocap.ingest import NatNetSource
 
+        data_port = int(port or 1511)
+        server = self.cfg.mocap_server
         return NatNetSource(
             host=self.cfg.mocap_host,
-            port=int(port or 1511),
+            port=data_port,
             multicast=self.cfg.mocap_multicast,
-            axis=self.cfg.mocap_axis,
+            axis=self.cfg.mocap_axis,  # type: ignore[arg-type]
+            server=server,
             clock=self.clock,
         )
 
@@ -262,7 +267,7 @@ class StationService:
             from groundstation.mocap.health import BodyHealth, HealthConfig
 
             h = BodyHealth(
-                drone, HealthConfig(nominal_hz=self.cfg.mocap_rate_hz, max_speed=self.cfg.max_speed)
+                drone, HealthConfig(rate_hz=self.cfg.mocap_rate_hz, max_speed=self.cfg.max_speed)
             )
             self._health[drone] = h
         return h
@@ -290,7 +295,7 @@ class StationService:
                 continue
             if relay and s.valid:
                 st = self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns))
-                age = max(now - s.t_rx, 0.0) + max(getattr(s, "latency", 0.0), 0.0)
+                age = max(now - s.t_rx, 0.0)
                 data = c.encode(
                     c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=wall - int(age * 1e9)
                 )
@@ -303,7 +308,8 @@ class StationService:
     def _check_health(self, now: float) -> None:
         for drone, h in self._health.items():
             h.check(now)
-            self.model.on_mocap_health(drone, _health_model(h), now)
+            h.pop_events()  # the model reports changes of state; keep the list from growing
+            self.model.on_mocap_health(drone, _health_model(h, now), now)
 
     # --- loops ----------------------------------------------------------------------------------
 
@@ -414,13 +420,14 @@ class StationService:
             self.bus.close()
 
 
-def _health_model(h: Any) -> api.MocapHealth:
-    """The mocap health object's state as the API shows it."""
+def _health_model(h: Any, now: float) -> api.MocapHealth:
+    """A :class:`~groundstation.mocap.health.BodyHealth` as the API shows it."""
+    lat = h.latency(now)
     return api.MocapHealth(
         state=h.state.name,
-        rate_hz=float(h.rate_hz),
-        latency_ms=float(h.latency_ms),
-        dropouts=int(h.dropouts),
-        outliers=int(h.outliers),
-        reason=str(h.reason or ""),
+        rate_hz=h.rate(now),
+        latency_ms=-1.0 if lat is None else 1e3 * lat,
+        dropouts=h.counters.dropouts,
+        outliers=h.counters.outliers,
+        reason="" if h.state.name == "OK" else h.reason,
     )

@@ -11,6 +11,8 @@ from tests.station.fake_team import FakeTeam, Recorder
 
 MISSION = Path(__file__).resolve().parents[1] / "e2e" / "missions" / "exp1_short.yaml"
 DT = 0.02
+T0 = 1000.0
+"""The station clock's reading at start: not 0, so mission time and station time differ."""
 
 
 @pytest.fixture(scope="session")
@@ -54,12 +56,12 @@ class Rig:
 
 def make_rig(mission: Mission, loss: float = 0.0, seed: int = 0, **team_kw) -> Rig:
     rec = Recorder()
-    model = StationModel(StationConfig(team="t"), rec, 0.0, mission, epoch=7, wall=lambda: 0.0)
+    model = StationModel(StationConfig(team="t"), rec, T0, mission, epoch=7, wall=lambda: 0.0)
     ref0 = mission.plan.sample(0.0)
     starts = {i: ref0.pos[k] for k, i in enumerate(mission.model.ids)}
     team = FakeTeam(starts, rec, loss=loss, seed=seed, **team_kw)
-    rig = Rig(model, team, rec)
-    rig.run(0.2)
+    rig = Rig(model, team, rec, now=T0)
+    rig.run(2.5)  # the external navigation agrees with the mocap for 2 s (preflight)
     return rig
 
 

@@ -9,7 +9,7 @@ from groundstation.bus import api
 from groundstation.bus import codec as c
 from groundstation.bus.api import ApiError
 from groundstation.bus.api import TeamState as S
-from tests.station.conftest import make_rig
+from tests.station.conftest import T0, make_rig
 
 WIDEN = {2: (1.65, 0.95, 0.0), 3: (1.65, -0.95, 0.0)}
 SWAP = {2: (1.0, -0.6, 0.0), 3: (1.0, 0.6, 0.0)}
@@ -27,7 +27,7 @@ def test_start_flies_the_whole_plan_through_lossy_links(mission) -> None:
     assert rig.call(api.Verb.PREFLIGHT).ok
     seen = [rig.state()]
     rig.call(api.Verb.START)
-    while rig.now < 200 and rig.state() not in (S.LANDED, S.ABORTED):
+    while rig.now < T0 + 200 and rig.state() not in (S.LANDED, S.ABORTED):
         rig.step()
         if rig.state() is not seen[-1]:
             seen.append(rig.state())
@@ -90,7 +90,7 @@ def test_refusals_carry_reasons(rig) -> None:
 def test_preflight_failure_keeps_the_team_on_the_ground(mission) -> None:
     rig = make_rig(mission)
     rig.team.drones[2].pos[:2] += 1.0  # not where the mission starts it
-    rig.run(0.1)
+    rig.run(2.5)
     rep = rig.call(api.Verb.PREFLIGHT)
     assert not rep.ok and rig.state() is S.PREFLIGHT
     bad = [(i.drone, i.name) for i in rep.failures()]

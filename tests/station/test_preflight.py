@@ -26,6 +26,8 @@ def _reg(now: float = 10.0) -> Registry:
         reg.on_telemetry(i, _tel(p), now - 0.05)
         reg.on_mocap(i, p, (1.0, 0.0, 0.0, 0.0), True, now - 0.01)
         reg[i].mocap_health = api.MocapHealth(state="OK", rate_hz=120.0)
+        reg.on_telemetry(i, _tel(p), now - 0.04)  # agrees with the mocap from now on
+        reg[i].nav_agree_since = now - 5.0
     return reg
 
 
@@ -56,7 +58,7 @@ def test_companion_stale_warns_then_fails() -> None:
     reg = _reg()
     assert _status(run_preflight(_inputs(reg), 11.5), "companion", 1)[0] == "warn"
     rep = run_preflight(_inputs(reg), 15.0)
-    assert _status(rep, "companion", 1) == ("fail", "telemetry 5.1 s old (link lost)")
+    assert _status(rep, "companion", 1) == ("fail", "telemetry 5.0 s old (link lost)")
     assert not rep.ok
     reg2 = Registry([1])
     assert _status(run_preflight(_inputs(reg2), 1.0), "companion", 1) == (
@@ -75,6 +77,20 @@ def test_flight_controller_items_fail(flags, item, detail) -> None:
     reg.on_telemetry(2, _tel(START[2], flags), 9.99)
     st, d = _status(run_preflight(_inputs(reg), 10.0), item, 2)
     assert st == "fail" and detail in d
+
+
+def test_ext_nav_must_agree_for_a_while() -> None:
+    reg = Registry([1])
+    for k in range(30):
+        t = 10.0 + 0.1 * k
+        reg.on_mocap(1, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), True, t)
+        reg.on_telemetry(1, _tel((0.01, 0.0, 0.0)), t)
+        if k == 10:
+            reg.on_telemetry(1, _tel((0.5, 0.0, 0.0)), t)  # one disagreement restarts the count
+    st, d = _status(run_preflight(_inputs(reg), 12.9), "ext_nav", 1)
+    assert st == "fail" and "agreeing for 1.8 s (needs 2.0 s)" in d
+    st, d = _status(run_preflight(_inputs(reg), 13.1), "ext_nav", 1)
+    assert st == "pass", d
 
 
 def test_ext_nav_disagreeing_with_mocap_fails() -> None:
