@@ -325,6 +325,8 @@ class TeamStatus(_Model):
     """Operator goto offset of the leader's reference from the plan's x_1d."""
     preflight_ok: bool | None = None
     pending_commands: int = 0
+    commands: dict[str, int] = Field(default_factory=dict)
+    """Since the station started: sent, copies, acked, refused, timeouts, unmatched_acks."""
     events: int = 0
     """Sequence number of the newest event."""
 

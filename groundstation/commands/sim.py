@@ -56,12 +56,18 @@ def station_argv(mission: Path | str, team: str, hub: str, natnet_port: int) -> 
 
 
 def sitl_argv(
-    mission: Path | str, team: str, hub: str, base_port: int, natnet_port: int, seed: int = 0
+    mission: Path | str,
+    team: str,
+    hub: str,
+    base_port: int,
+    natnet_port: int,
+    seed: int = 0,
+    *extra: str,
 ) -> list[str]:
     """``groundstation sitl``: NatNet out, no bus poses (the station relays them)."""
     return ["sitl", str(mission), "--base-port", str(base_port), "--mocap",
             f"natnet:{natnet_port}", "--no-bus-poses", "--seed", str(seed),
-            "--bus-connect", hub, "--team", team]  # fmt: skip
+            "--bus-connect", hub, "--team", team, *extra]  # fmt: skip
 
 
 def companion_argv(mission: Path | str, team: str, hub: str, drone: int, fc_port: int) -> list[str]:

@@ -20,6 +20,7 @@ The flight procedures (each a :class:`Sequence` of command batches and waits, ru
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import time
@@ -979,6 +980,7 @@ class StationModel:
             leader_offset=offset,
             preflight_ok=None if pf is None else pf.ok,
             pending_commands=len(self.tracker.pending),
+            commands=dataclasses.asdict(self.tracker.stats),
             events=self._event_seq,
         )
 

@@ -1,0 +1,92 @@
+"""The simulated stack as ``groundstation sim`` starts it (station with NatNet mocap, SITL,
+companions), as separate processes, plus a passive bus recorder of truth and setpoints."""
+
+from __future__ import annotations
+
+import contextlib
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from groundstation.bus import codec as c
+from groundstation.bus import keys
+from groundstation.bus.session import AsyncBus, member_config
+from groundstation.commands.sim import companion_argv, sitl_argv, station_argv
+from groundstation.sitl.publish import decode_truth, truth_key
+from tests.e2e.conftest import Ports, Procs
+from tests.sitl.conftest import free_base_port
+
+IDS = (1, 2, 3)
+
+
+@dataclass
+class Stack:
+    ports: Ports
+    natnet: int
+    team: str
+
+    @property
+    def endpoint(self) -> str:
+        return self.ports.hub
+
+
+def start_stack(procs: Procs, ports: Ports, mission: Path, team: str, truth_hz: float = 50.0):
+    natnet = free_base_port(1) + 1  # the SITL serves NatNet commands one port below
+    hub = ports.hub
+    procs.start("station", *station_argv(mission, team, hub, natnet))
+    procs.start("sitl", *sitl_argv(mission, team, hub, ports.mav_base, natnet, 0,
+                                   "--debug-truth", str(truth_hz)))  # fmt: skip
+    for i in IDS:
+        procs.start(f"companion{i}",
+                    *companion_argv(mission, team, hub, i, ports.companion_port(i)))  # fmt: skip
+    return Stack(ports, natnet, team)
+
+
+@dataclass
+class Recorder:
+    """Truth rows and the station's setpoints, by sender stamp (wall ns)."""
+
+    truth: list[tuple[int, dict[int, np.ndarray]]] = field(default_factory=list)
+    setpoints: dict[int, list[tuple[int, np.ndarray]]] = field(
+        default_factory=lambda: defaultdict(list)
+    )
+    bus: AsyncBus | None = None
+
+    def open(self, stack: Stack) -> None:
+        self.bus = AsyncBus.open(member_config(stack.ports.bus))
+        self.bus.subscribe_callback(truth_key(stack.team), self._on_truth)
+        self.bus.subscribe_callback(keys.team_wildcard(stack.team, keys.Kind.SETPOINT), self._on_sp)
+
+    def _on_truth(self, key: str, data: bytes) -> None:
+        with contextlib.suppress(ValueError):
+            t = decode_truth(data)
+            self.truth.append((t.stamp_ns, {r.drone: np.array(r.pos) for r in t.rows}))
+
+    def _on_sp(self, key: str, data: bytes) -> None:
+        with contextlib.suppress(c.CodecError, keys.BusKeyError):
+            h, sp = c.decode(data, c.Setpoint)
+            self.setpoints[keys.parse_drone_key(key).drone].append((h.stamp_ns, np.array(sp.pos)))
+
+    def close(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+
+    def tracking(self, skip: float = 2.0) -> dict[int, np.ndarray]:
+        """drone → |true position − setpoint| over the setpoint stream, after ``skip`` s
+        (the plan-rate ramp after control starts)."""
+        out = {}
+        tr_t = np.array([t for t, _ in self.truth], dtype=float)
+        for i in IDS:
+            sp = self.setpoints[i]
+            sp_t = np.array([t for t, _ in sp], dtype=float)
+            sp_p = np.array([p for _, p in sp])
+            sel = (tr_t >= sp_t[0] + skip * 1e9) & (tr_t <= sp_t[-1])
+            pos = np.array([rows[i] for (_, rows) in self.truth])[sel]
+            ref = np.stack([np.interp(tr_t[sel], sp_t, sp_p[:, k]) for k in range(3)], axis=1)
+            out[i] = np.linalg.norm(pos - ref, axis=1)
+        return out
+
+    def truth_pos(self, drone: int) -> np.ndarray:
+        return self.truth[-1][1][drone]

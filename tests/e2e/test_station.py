@@ -1,0 +1,134 @@
+"""Issue 10 acceptance on the real processes: the station (NatNet in, the API) flying the SITL
+through the companions, driven only through ``groundstation.client``."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from groundstation.client import connect
+from tests.e2e.conftest import MISSIONS, ROOT
+from tests.e2e.stack import IDS, Recorder, start_stack
+
+MISSION = MISSIONS / "exp1_short.yaml"
+TRACK_BAR = 0.10
+
+
+async def _preflight(gs, timeout: float = 60.0):
+    end = time.monotonic() + timeout
+    while True:
+        rep = await gs.preflight()
+        if rep.ok or time.monotonic() > end:
+            return rep
+        await asyncio.sleep(0.5)
+
+
+def _commands_all_acked(st) -> None:
+    cmd = st.commands
+    assert cmd["timeouts"] == 0 and cmd["refused"] == 0, cmd
+    assert cmd["acked"] == cmd["sent"] > 0, cmd
+
+
+def test_exp1_short_through_the_station(procs, ports):
+    """NatNet in, the station's executor, companions, SITL: the plan flown from start to LANDED,
+    every drone within 10 cm of the station's setpoints, every command acknowledged."""
+    stack = start_stack(procs, ports, MISSION, "st")
+    rec = Recorder()
+
+    async def main():
+        rec.open(stack)
+        async with connect(stack.endpoint, stack.team, timeout=10.0) as gs:
+            rep = await _preflight(gs)
+            assert rep.ok, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()]
+            await gs.start()
+            st = await gs.wait_for_state("LANDED", timeout=150)
+            await asyncio.sleep(0.5)
+            return st, await gs.drones()
+
+    try:
+        st, drones = asyncio.run(asyncio.wait_for(main(), 240))
+    finally:
+        rec.close()
+    err = rec.tracking()
+    summary = {i: f"max {100 * e.max():.1f} cm rms {100 * np.sqrt(np.mean(e**2)):.1f} cm "
+               f"({e.size})" for i, e in err.items()}  # fmt: skip
+    print(summary, st.commands)
+    for i in IDS:
+        assert err[i].size > 500, (i, err[i].size, procs.report())
+        assert err[i].max() < TRACK_BAR, (i, summary, procs.report())
+        assert rec.truth_pos(i)[2] < 0.15
+    _commands_all_acked(st)
+    assert all(not d.armed for d in drones.drones)
+
+
+def test_example_script_widens_then_refuses_a_side_swap(procs, ports, tmp_path):
+    """examples/fly_mission.py through the client: upload, preflight, take-off, a widening that
+    is accepted and flown (the payload within 5 cm of the prediction), a side swap refused for
+    separation and never flown, land."""
+    stack = start_stack(procs, ports, MISSION, "ex")
+    out = tmp_path / "fly.json"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "fly_mission.py"), "--endpoint", stack.endpoint,
+         "--team", stack.team, "--mission", str(MISSION), "--json", str(out)],
+        capture_output=True, text=True, timeout=240, env=env, cwd=ROOT,
+    )  # fmt: skip
+    log = run.stdout + run.stderr
+    assert run.returncode == 0, log[-3000:] + procs.report()
+    res = json.loads(out.read_text())
+    w = res["widen"]
+    assert w["accepted"] and w["applied"], log
+    assert w["lift_predicted"] > 0.3, log
+    assert w["after"][2] - w["before"][2] > 0.3, log  # the payload really rose
+    assert np.linalg.norm(w["error"]) < 0.05, log
+    s = res["swap"]
+    assert not s["accepted"] and not s["applied"], log
+    assert any("separation" in r or "apart" in r for r in s["reasons"]), s
+    assert res["state"] == "LANDED"
+    print(log[-2500:])
+
+
+@pytest.fixture
+def cpu_hogs():
+    """Two busy processes per core, for the length of the test."""
+    n = 2 * (os.cpu_count() or 2)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield n
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(5)
+
+
+def test_no_command_lost_while_every_core_is_busy(procs, ports, cpu_hogs):
+    """Two busy processes per core: arm, the flight controllers' take-off, LAND, repeated; every
+    command is acknowledged (retried with the same sequence number where a copy was late)."""
+    stack = start_stack(procs, ports, MISSION, "ld")
+    cycles = 2
+
+    async def main():
+        async with connect(stack.endpoint, stack.team, timeout=15.0) as gs:
+            for k in range(cycles):
+                rep = await _preflight(gs, 90.0)
+                assert rep.ok, (k, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()])
+                await gs.takeoff()
+                await gs.wait_until(lambda s: s.phase != "" and s.plan_rate > 0.5, 60,
+                                    what="force control on")  # fmt: skip
+                await gs.land()
+                st = await gs.wait_for_state("LANDED", timeout=90)
+                _commands_all_acked(st)
+                await gs.reset()
+                await asyncio.sleep(1.0)
+            return await gs.status()
+
+    st = asyncio.run(asyncio.wait_for(main(), 420))
+    print(f"{cpu_hogs} hogs, {cycles} cycles:", st.commands)
+    _commands_all_acked(st)
