@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import inspect
 import threading
+import weakref
 from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -119,6 +120,11 @@ class ZenohTransport:
         self._subscribers: dict[int, zenoh.Subscriber] = {}
         self._next_sub = 0
         self._closed = False
+        # a session whose Python-callback subscribers are still declared at interpreter exit
+        # hangs the exit: close it then, or when this object is collected, if nobody did
+        self._finalizer = weakref.finalize(
+            self, _shutdown, self._session, self._subscribers, self._lock
+        )
 
     async def request(self, verb: str, payload: bytes, timeout: float) -> bytes:
         """One query with INTERACTIVE_HIGH priority and BLOCK congestion control."""
@@ -183,7 +189,9 @@ class ZenohTransport:
 
         self._session.get(
             key,
-            zenoh.handlers.Callback(on_reply, on_done),
+            # run on Zenoh's network thread (they only post to the loop): half the round trip
+            # of the default extra Python thread hop (~0.6 ms instead of ~1.1 ms on loopback)
+            zenoh.handlers.Callback(on_reply, on_done, indirect=False),
             payload=payload,
             timeout=timeout,
             priority=zenoh.Priority.INTERACTIVE_HIGH,
@@ -192,11 +200,15 @@ class ZenohTransport:
         )
 
     def subscribe(self, key: str, callback: Callable[[bytes], None]) -> Unsubscribe:
-        """A Zenoh subscriber calling ``callback(payload)`` on Zenoh's threads."""
+        """A Zenoh subscriber calling ``callback(payload)`` on Zenoh's thread: keep it short."""
         if self._closed:
             raise ClientClosedError(f"transport to {self.endpoint} is closed")
         sub = self._session.declare_subscriber(
-            key, zenoh.handlers.Callback(lambda s: callback(s.payload.to_bytes()))
+            key,
+            # on Zenoh's network thread, as the requests' callbacks: the default (indirect)
+            # callback thread is a non-daemon Python thread that hangs the interpreter's exit
+            # while the subscriber is declared
+            zenoh.handlers.Callback(lambda s: callback(s.payload.to_bytes()), indirect=False),
         )
         with self._lock:
             n = self._next_sub
@@ -213,16 +225,20 @@ class ZenohTransport:
 
     def close(self) -> None:
         """Undeclare the subscribers and close the session."""
-        with self._lock:
-            if self._closed:
-                return
-            subs = list(self._subscribers.values())
-            self._subscribers.clear()
-        for s in subs:
-            with contextlib.suppress(zenoh.ZError):
-                s.undeclare()
         self._closed = True
-        self._session.close()
+        self._finalizer()
+
+
+def _shutdown(
+    session: zenoh.Session, subscribers: dict[int, zenoh.Subscriber], lock: threading.Lock
+) -> None:
+    with lock:
+        subs = list(subscribers.values())
+        subscribers.clear()
+    for s in subs:
+        with contextlib.suppress(zenoh.ZError):
+            s.undeclare()
+    session.close()
 
 
 class _ZenohReplyError(Exception):
