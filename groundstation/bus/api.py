@@ -46,6 +46,7 @@ class Verb(StrEnum):
     STATUS = "status"
     DRONES = "drones"
     EVENTS = "events"
+    MISSION = "mission"
     UPLOAD_MISSION = "upload_mission"
     LOAD_MISSION = "load_mission"
     VALIDATE = "validate"
@@ -212,6 +213,13 @@ class MissionInfo(_Model):
     duration: float
     """s, plan duration."""
     warnings: list[str] = Field(default_factory=list)
+
+
+class MissionText(_Model):
+    """The loaded mission as accepted (what the console draws: geofence, obstacles, plan)."""
+
+    info: MissionInfo
+    text: str
 
 
 class ValidationResult(_Model):
@@ -394,6 +402,7 @@ _REQUEST: dict[Verb, type[Request]] = {
     Verb.STATUS: Empty,
     Verb.DRONES: Empty,
     Verb.EVENTS: EventsRequest,
+    Verb.MISSION: Empty,
     Verb.UPLOAD_MISSION: UploadMission,
     Verb.LOAD_MISSION: LoadMission,
     Verb.VALIDATE: ValidateRequest,
@@ -416,6 +425,7 @@ RESULT: dict[Verb, type[BaseModel] | None] = {
     Verb.STATUS: TeamStatus,
     Verb.DRONES: DroneStates,
     Verb.EVENTS: None,  # {"events": [StationEvent, ...]}
+    Verb.MISSION: MissionText,
     Verb.UPLOAD_MISSION: MissionInfo,
     Verb.LOAD_MISSION: MissionInfo,
     Verb.VALIDATE: ValidationResult,

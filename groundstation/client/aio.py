@@ -53,6 +53,7 @@ from groundstation.bus.api import (
     Goto,
     LoadMission,
     MissionInfo,
+    MissionText,
     PoseFrame,
     PreflightReport,
     Reply,
@@ -347,6 +348,10 @@ class StationClient:
     async def status(self) -> TeamStatus:
         """The team's state, mission, formation and clocks."""
         return await self._call(Verb.STATUS, Empty(), TeamStatus)
+
+    async def mission(self) -> MissionText:
+        """The loaded mission: its info and the accepted text (raises if none is loaded)."""
+        return await self._call(Verb.MISSION, Empty(), MissionText)
 
     async def drones(self) -> DroneStates:
         """Every drone's status (link, pose, observer, battery, ...)."""

@@ -518,6 +518,11 @@ class StationModel:
         evs = [e for e in self.events if e.seq > req.after][: req.limit]
         return {"events": [e.model_dump(mode="json") for e in evs]}
 
+    def _api_mission(self, req: api.Empty, now: float) -> api.MissionText:
+        if self.mission is None:
+            raise refused("no mission loaded: upload one (upload_mission) or load one by path")
+        return api.MissionText(info=self.mission.info(), text=self.mission.text)
+
     def _api_upload_mission(self, req: api.UploadMission, now: float) -> api.MissionInfo:
         self._require(Ev.LOAD, now)
         m = accept_mission(req.text, req.filename)

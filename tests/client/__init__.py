@@ -116,6 +116,7 @@ def default_replies() -> dict[str, Reply]:
             Verb.STATUS: api.ok(status()),
             Verb.DRONES: api.ok(drone_states()),
             Verb.EVENTS: api.ok({"events": [event(1).model_dump(mode="json")]}),
+            Verb.MISSION: api.ok(api.MissionText(info=MISSION, text="name: exp1\n")),
             Verb.UPLOAD_MISSION: api.ok(MISSION),
             Verb.LOAD_MISSION: api.ok(MISSION),
             Verb.VALIDATE: api.ok(VALIDATION),

@@ -72,6 +72,7 @@ CASES: list[tuple[str, Call, Verb, dict[str, Any], type]] = [
     ("status", lambda gs: gs.status(), Verb.STATUS, {}, TeamStatus),
     ("drones", lambda gs: gs.drones(), Verb.DRONES, {}, DroneStates),
     ("events", lambda gs: gs.events(after=5), Verb.EVENTS, {"after": 5, "limit": 500}, list),
+    ("mission", lambda gs: gs.mission(), Verb.MISSION, {}, api.MissionText),
     (
         "upload",
         lambda gs: gs.upload_mission("name: x\nplan: []\n"),
@@ -609,3 +610,39 @@ def test_wait_propagates_station_timeout() -> None:
                 await gs.wait_for_state(TeamState.READY, timeout=1.0)
 
     run(main())
+
+
+# --- the contract, against the station's own handler -------------------------------------------
+
+
+def test_the_real_station_handler_parses_into_the_typed_results() -> None:
+    from groundstation.station.handler import StationApi
+    from groundstation.station.model import accept_mission
+    from tests.station.conftest import MISSION, make_rig
+
+    rig = make_rig(accept_mission(MISSION.read_text(), str(MISSION)))
+    handler = StationApi(rig.model, lambda: rig.now)
+
+    async def main() -> None:
+        async with connect(team="t", transport=LocalTransport(handler.handle, team="t")) as gs:
+            st = await gs.status()
+            assert st.state == TeamState.IDLE and st.mission is not None
+            assert len((await gs.drones()).drones) == len(st.mission.drones)
+            assert isinstance(await gs.events(), list)
+            assert (await gs.validate()).valid
+            assert (await gs.mission()).info.sha256 == st.mission.sha256
+            with pytest.raises(ApiError) as info:
+                await gs.arm()
+            assert info.value.code == "refused" and "preflight" in str(info.value)
+            rep = await gs.preflight()
+            assert isinstance(rep, PreflightReport) and rep.ok, rep.failures()
+            follower = st.mission.drones[-1]
+            with pytest.raises(ApiError, match="FLYING or PAUSED") as info:
+                await gs.request_formation({follower: (1.0, 0.0, 0.0)})
+            assert info.value.code == "refused"
+            t = await gs.arm(reason="contract test")
+            assert isinstance(t, Transition) and t.previous == TeamState.READY
+            assert t.cause == "contract test"  # ARMED once the acks arrive (the rig is not run)
+
+    run(main())
+    assert handler.errors == {"refused": 2}
