@@ -8,10 +8,11 @@
   (``StationApi.handle``) with the same bytes the bus would carry; :meth:`LocalTransport.push`
   delivers stream messages to the subscribers.
 
-Both raise :class:`StationTimeout` when no answer arrives in time. A query that Zenoh finalises
-with no reply at all (no queryable matched: the station is not up yet, or is restarting) is sent
-again every 50 ms until the deadline, so a script started just before its station still works;
-the station answers every query exactly once, so a query it received is never sent twice.
+Both raise :class:`StationTimeout` when no answer arrives in time. A request is sent only once a
+queryable matches its key (the station is up: Zenoh's matching status, checked every 50 ms until
+the deadline), so a script started just before its station still works, and a request is never
+sent twice: a station that received it and dropped it without an answer is a
+:class:`TransportError` at once.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ Handler = Callable[[str, bytes], bytes | Awaitable[bytes]]
 """``handler(verb, request_json) -> reply_json`` (``StationApi.handle``), plain or async."""
 
 _RETRY_S = 0.05
-"""Pause before sending a query again that no queryable received."""
+"""s between two looks for a queryable serving a request's key."""
 
 
 class StationTimeout(TimeoutError):  # noqa: N818 (the name scripts catch, as TimeoutError)
@@ -118,12 +119,13 @@ class ZenohTransport:
         self._session = zenoh.open(cfg.to_zenoh())
         self._lock = threading.Lock()
         self._subscribers: dict[int, zenoh.Subscriber] = {}
+        self._queriers: dict[str, zenoh.Querier] = {}
         self._next_sub = 0
         self._closed = False
         # a session whose Python-callback subscribers are still declared at interpreter exit
         # hangs the exit: close it then, or when this object is collected, if nobody did
         self._finalizer = weakref.finalize(
-            self, _shutdown, self._session, self._subscribers, self._lock
+            self, _shutdown, self._session, self._subscribers, self._queriers, self._lock
         )
 
     async def request(self, verb: str, payload: bytes, timeout: float) -> bytes:
@@ -131,29 +133,41 @@ class ZenohTransport:
         loop = asyncio.get_running_loop()
         key = api_key(self.team, verb)
         deadline = loop.time() + timeout
-        while True:
-            if self._closed:
-                raise ClientClosedError(f"transport to {self.endpoint} is closed")
+        while not self._matching(key):  # nothing serves the key yet: wait, send nothing
             remaining = deadline - loop.time()
             if remaining <= 0:
                 raise StationTimeout(verb, key, self.endpoint, timeout)
-            fut: asyncio.Future[bytes] = loop.create_future()
-            self._get(loop, fut, key, payload, remaining)
-            try:
-                # Zenoh delivers its own timeout as an error reply; the margin covers a lost one
-                got = await asyncio.wait_for(fut, remaining + 0.5)
-            except TimeoutError:
-                raise StationTimeout(verb, key, self.endpoint, timeout) from None
-            except _ZenohReplyError as e:
-                if e.text == "Timeout" or loop.time() >= deadline:
-                    raise StationTimeout(verb, key, self.endpoint, timeout) from None
-                raise TransportError(
-                    f"{key} at {self.endpoint}: Zenoh error reply: {e.text}"
-                ) from None
-            if got:
-                return got
-            # finalised without a reply: no queryable matched yet, try again
-            await asyncio.sleep(min(_RETRY_S, max(0.0, deadline - loop.time())))
+            await asyncio.sleep(min(_RETRY_S, remaining))
+        remaining = max(deadline - loop.time(), 1e-3)
+        fut: asyncio.Future[bytes] = loop.create_future()
+        self._get(loop, fut, key, payload, remaining)
+        late = StationTimeout(verb, key, self.endpoint, timeout, "it got the request, no answer")
+        try:
+            # Zenoh delivers its own timeout as an error reply; the margin covers a lost one
+            got = await asyncio.wait_for(fut, remaining + 0.5)
+        except TimeoutError:
+            raise late from None
+        except _ZenohReplyError as e:
+            if e.text == "Timeout" or loop.time() >= deadline:
+                raise late from None
+            raise TransportError(f"{key} at {self.endpoint}: Zenoh error reply: {e.text}") from None
+        if not got:
+            if self._closed:
+                raise ClientClosedError(f"transport to {self.endpoint} closed during {key}")
+            raise TransportError(
+                f"{key} at {self.endpoint}: the station dropped the request without an answer"
+            )
+        return got
+
+    def _matching(self, key: str) -> bool:
+        """Whether a queryable serves ``key`` now (a cached querier's matching status)."""
+        if self._closed:
+            raise ClientClosedError(f"transport to {self.endpoint} is closed")
+        with self._lock:
+            q = self._queriers.get(key)
+            if q is None:
+                q = self._queriers[key] = self._session.declare_querier(key)
+        return bool(q.matching_status.matching)
 
     def _get(
         self,
@@ -230,14 +244,18 @@ class ZenohTransport:
 
 
 def _shutdown(
-    session: zenoh.Session, subscribers: dict[int, zenoh.Subscriber], lock: threading.Lock
+    session: zenoh.Session,
+    subscribers: dict[int, zenoh.Subscriber],
+    queriers: dict[str, zenoh.Querier],
+    lock: threading.Lock,
 ) -> None:
     with lock:
-        subs = list(subscribers.values())
+        decls: list[zenoh.Subscriber | zenoh.Querier] = [*subscribers.values(), *queriers.values()]
         subscribers.clear()
-    for s in subs:
+        queriers.clear()
+    for d in decls:
         with contextlib.suppress(zenoh.ZError):
-            s.undeclare()
+            d.undeclare()
     session.close()
 
 

@@ -124,12 +124,35 @@ def test_a_queryable_that_never_replies_times_out(hub: Hub) -> None:
     async def main() -> float:
         async with connect(hub.endpoint, team=TEAM, timeout=1.0) as gs:
             t0 = time.monotonic()
-            with pytest.raises(StationTimeout, match="api/status"):
+            with pytest.raises(StationTimeout) as info:
                 await gs.status()
+            assert "api/status" in str(info.value)
+            assert "within 1 s (it got the request, no answer)" in str(info.value)
             return time.monotonic() - t0
 
     assert 0.9 < run(main(), 15) < 2.5
     assert len(hub.held) == 1  # it did reach the queryable once, and was not sent again
+
+
+def test_a_request_dropped_without_an_answer_is_not_sent_again(hub: Hub) -> None:
+    got: list[bytes] = []
+
+    def drop(query: zenoh.Query) -> None:
+        got.append(query.payload.to_bytes() if query.payload is not None else b"")
+        query.drop()
+
+    hub.declare(api.api_key(TEAM, Verb.ARM), drop)
+
+    async def main() -> float:
+        async with connect(hub.endpoint, team=TEAM, timeout=3.0) as gs:
+            t0 = time.monotonic()
+            with pytest.raises(TransportError, match="dropped the request without an answer"):
+                await gs.arm()
+            return time.monotonic() - t0
+
+    assert run(main(), 15) < 1.0
+    time.sleep(0.2)
+    assert len(got) == 1
 
 
 def test_zenoh_error_reply_is_a_transport_error(hub: Hub) -> None:
