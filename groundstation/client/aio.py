@@ -226,7 +226,11 @@ def _read_mission(text_or_path: str | PathLike[str], filename: str | None) -> tu
         s = text_or_path
         if "\n" not in s and len(s) < 4096:
             candidate = Path(s).expanduser()
-            if candidate.is_file():
+            try:
+                is_file = candidate.is_file()
+            except (OSError, ValueError):  # a name too long, a NUL: text, not a path
+                is_file = False
+            if is_file:
                 path = candidate
             elif candidate.suffix.lower() in _MISSION_SUFFIXES and ":" not in s:
                 # one line naming a mission file that is not there (``a: b.yaml`` is YAML text)
@@ -234,8 +238,9 @@ def _read_mission(text_or_path: str | PathLike[str], filename: str | None) -> tu
     else:
         raise TypeError(f"mission must be text or a path, got {type(text_or_path).__name__}")
     if path is not None:
-        data = path.read_bytes()
         name = filename or path.name
+        _check_size(path.stat().st_size, name)
+        data = path.read_bytes()
         _check_size(len(data), name)
         return data.decode("utf-8"), name
     text = str(text_or_path)

@@ -172,18 +172,31 @@ def test_verb_sends_its_request_and_returns_its_result(
 def test_upload_reads_a_path_or_an_existing_file_path(tmp_path: Path) -> None:
     f = tmp_path / "exp2.yml"
     f.write_text("name: exp2\n")
+    one_line = '{"name": "' + "x" * 400 + '"}'  # longer than a file name may be
     fake = FakeStation()
 
-    async def both(gs: StationClient) -> None:
+    async def calls(gs: StationClient) -> None:
         await gs.upload_mission(f)
         await gs.upload_mission(str(f), filename="renamed.yaml")
         await gs.validate(f)
+        await gs.upload_mission(one_line, filename="m.json")
 
-    _call(both, fake)
+    _call(calls, fake)
     sent = [r for _, r in fake.requests]
     assert sent[0]["text"] == "name: exp2\n" and sent[0]["filename"] == "exp2.yml"
     assert sent[1]["text"] == "name: exp2\n" and sent[1]["filename"] == "renamed.yaml"
     assert sent[2]["text"] == "name: exp2\n" and sent[2]["filename"] == "exp2.yml"
+    assert sent[3]["text"] == one_line
+
+
+def test_a_too_big_file_is_refused_before_it_is_read(tmp_path: Path) -> None:
+    f = tmp_path / "huge.yaml"
+    with f.open("wb") as fh:
+        fh.truncate(MAX_MISSION_BYTES + 10)
+    fake = FakeStation()
+    with pytest.raises(ValueError, match=f"huge.yaml is {MAX_MISSION_BYTES + 10} bytes"):
+        _call(lambda gs: gs.upload_mission(f), fake)
+    assert fake.requests == []
 
 
 # (call, exception, words its message must hold)
