@@ -20,14 +20,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "run the whole simulated stack: station, SITL vehicles (NatNet mocap), companions",
     ),
     "station": ("station", "run the ground-station service: mocap in, companions, missions, API"),
-    "stack": ("stack", "run the whole simulated stack: SITL vehicles, companions and a flight"),
+    "stack": ("stack", "alias of `sim MISSION --fly`: the simulated stack flies the mission once"),
     "evaluate": ("evaluate", "fly a mission in fast time and report tracking metrics"),
     "gains": ("gains", "print the poles of every control loop and warn about bad ones"),
     "validate": ("validate", "check a mission file: schema, feasibility and safety"),
     "mission": ("mission", "mission-language utilities (schema for editors)"),
     "sitl": ("sitl", "run ArduPilot-style simulated vehicles over MAVLink, paced to the clock"),
     "companion": ("companion", "run one drone's companion-computer controller process"),
-    "fly": ("fly", "fly a mission through running companions (the flight harness as a command)"),
+    "fly": ("fly", "fly a mission once through a running station (upload, preflight, start)"),
 }
 
 

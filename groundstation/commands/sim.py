@@ -50,9 +50,18 @@ def _exe() -> list[str]:
 
 def station_argv(mission: Path | str, team: str, hub: str, natnet_port: int) -> list[str]:
     """``groundstation station`` as the simulated stack runs it (NatNet from the SITL)."""
-    return ["station", str(mission), "--team", team, "--bus-listen", hub,
-            "--mocap", f"natnet:{natnet_port}",
-            "--mocap-server", f"127.0.0.1:{natnet_port - 1}"]  # fmt: skip
+    return [
+        "station",
+        str(mission),
+        "--team",
+        team,
+        "--bus-listen",
+        hub,
+        "--mocap",
+        f"natnet:{natnet_port}",
+        "--mocap-server",
+        f"127.0.0.1:{natnet_port - 1}",
+    ]
 
 
 def sitl_argv(
@@ -65,72 +74,56 @@ def sitl_argv(
     *extra: str,
 ) -> list[str]:
     """``groundstation sitl``: NatNet out, no bus poses (the station relays them)."""
-    return ["sitl", str(mission), "--base-port", str(base_port), "--mocap",
-            f"natnet:{natnet_port}", "--no-bus-poses", "--seed", str(seed),
-            "--bus-connect", hub, "--team", team, *extra]  # fmt: skip
+    return [
+        "sitl",
+        str(mission),
+        "--base-port",
+        str(base_port),
+        "--mocap",
+        f"natnet:{natnet_port}",
+        "--no-bus-poses",
+        "--seed",
+        str(seed),
+        "--bus-connect",
+        hub,
+        "--team",
+        team,
+        *extra,
+    ]
 
 
 def companion_argv(mission: Path | str, team: str, hub: str, drone: int, fc_port: int) -> list[str]:
     fc = f"udpout:127.0.0.1:{fc_port}"
-    return ["companion", "--id", str(drone), "--mission", str(mission), "--fc", fc,
-            "--bus-connect", hub, "--team", team]  # fmt: skip
+    return [
+        "companion",
+        "--id",
+        str(drone),
+        "--mission",
+        str(mission),
+        "--fc",
+        fc,
+        "--bus-connect",
+        hub,
+        "--team",
+        team,
+    ]
 
 
 def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
     """Station, SITL, companions (in that order: the hub first)."""
-    from groundstation.commands.stack import _Proc
+    from groundstation.commands._procs import Proc
 
     exe = _exe()
     hub = f"tcp/127.0.0.1:{args.bus_port}"
     m, t = args.mission, args.team
-    procs = [_Proc("station", [*exe, *station_argv(m, t, hub, args.natnet_port)])]
+    procs = [Proc("station", [*exe, *station_argv(m, t, hub, args.natnet_port)])]
     time.sleep(0.3)
     sitl = sitl_argv(m, t, hub, args.base_port, args.natnet_port, args.seed)
-    procs.append(_Proc("sitl", [*exe, *sitl]))
+    procs.append(Proc("sitl", [*exe, *sitl]))
     for k, did in enumerate(ids):
         fc = args.base_port + 1 + 10 * k
-        procs.append(_Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc)]))
+        procs.append(Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc)]))
     return procs
-
-
-async def fly_once(endpoint: str, team: str, timeout: float) -> int:
-    """Preflight (until it passes), start, wait for LANDED; print the transitions."""
-    from groundstation.bus.api import ApiError
-    from groundstation.client import connect
-
-    def say(msg: str) -> None:
-        print(f"[sim {time.strftime('%H:%M:%S')}] {msg}", flush=True)
-
-    async with connect(endpoint, team) as gs:
-        t_end = time.monotonic() + timeout
-        while True:
-            try:
-                rep = await gs.preflight()
-            except ApiError as e:
-                say(f"preflight refused: {e}")
-                return 1
-            if rep.ok:
-                break
-            if time.monotonic() > t_end:
-                say(
-                    "preflight never passed: "
-                    + "; ".join(f"{i.drone or 'team'} {i.name}: {i.detail}" for i in rep.failures())
-                )
-                return 1
-            await asyncio.sleep(1.0)
-        say(f"preflight passed ({len(rep.warnings())} warnings); starting")
-
-        async def show_events() -> None:
-            async for ev in gs.events_stream():
-                say(f"[{ev.source}] {ev.code}: {ev.text}")
-
-        shown = asyncio.create_task(show_events())
-        await gs.start()
-        st = await gs.wait_for_state("LANDED", "ABORTED", timeout=3600)
-        await asyncio.sleep(0.2)
-        shown.cancel()
-        say(f"flight ended {st.state.value}: {st.cause}")
-        return 0 if st.state.value == "LANDED" else 1
 
 
 def run(args: argparse.Namespace) -> int:
@@ -156,6 +149,8 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
         if args.fly:
+            from groundstation.commands.fly import fly_once
+
             rc = asyncio.run(fly_once(endpoint, args.team, args.startup_timeout))
         else:
             print("[sim] Ctrl-C lands an airborne team and stops everything", flush=True)
