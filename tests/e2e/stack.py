@@ -36,11 +36,14 @@ def start_stack(procs: Procs, ports: Ports, mission: Path, team: str, truth_hz: 
     natnet = free_base_port(1) + 1  # the SITL serves NatNet commands one port below
     hub = ports.hub
     procs.start("station", *station_argv(mission, team, hub, natnet))
-    procs.start("sitl", *sitl_argv(mission, team, hub, ports.mav_base, natnet, 0,
-                                   "--debug-truth", str(truth_hz)))  # fmt: skip
+    procs.start(
+        "sitl",
+        *sitl_argv(mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz)),
+    )
     for i in IDS:
-        procs.start(f"companion{i}",
-                    *companion_argv(mission, team, hub, i, ports.companion_port(i)))  # fmt: skip
+        procs.start(
+            f"companion{i}", *companion_argv(mission, team, hub, i, ports.companion_port(i))
+        )
     return Stack(ports, natnet, team)
 
 

@@ -57,8 +57,10 @@ def test_exp1_short_through_the_station(procs, ports):
     finally:
         rec.close()
     err = rec.tracking()
-    summary = {i: f"max {100 * e.max():.1f} cm rms {100 * np.sqrt(np.mean(e**2)):.1f} cm "
-               f"({e.size})" for i, e in err.items()}  # fmt: skip
+    summary = {
+        i: f"max {100 * e.max():.1f} cm rms {100 * np.sqrt(np.mean(e**2)):.1f} cm ({e.size})"
+        for i, e in err.items()
+    }
     print(summary, st.commands)
     for i in IDS:
         assert err[i].size > 500, (i, err[i].size, procs.report())
@@ -76,10 +78,24 @@ def test_example_script_widens_then_refuses_a_side_swap(procs, ports, tmp_path):
     out = tmp_path / "fly.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     run = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "fly_mission.py"), "--endpoint", stack.endpoint,
-         "--team", stack.team, "--mission", str(MISSION), "--json", str(out)],
-        capture_output=True, text=True, timeout=240, env=env, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            str(ROOT / "examples" / "fly_mission.py"),
+            "--endpoint",
+            stack.endpoint,
+            "--team",
+            stack.team,
+            "--mission",
+            str(MISSION),
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=env,
+        cwd=ROOT,
+    )
     log = run.stdout + run.stderr
     assert run.returncode == 0, log[-3000:] + procs.report()
     res = json.loads(out.read_text())
@@ -120,8 +136,9 @@ def test_no_command_lost_while_every_core_is_busy(procs, ports, cpu_hogs):
                 rep = await _preflight(gs, 90.0)
                 assert rep.ok, (k, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()])
                 await gs.takeoff()
-                await gs.wait_until(lambda s: s.phase != "" and s.plan_rate > 0.5, 60,
-                                    what="force control on")  # fmt: skip
+                await gs.wait_until(
+                    lambda s: s.phase != "" and s.plan_rate > 0.5, 60, what="force control on"
+                )
                 await gs.land()
                 st = await gs.wait_for_state("LANDED", timeout=90)
                 _commands_all_acked(st)
