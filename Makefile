@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 MISSION ?= mission_files/paper_exp1_dynamic_formation.yaml
 
-.PHONY: demo evaluate test setup lint bench clean clean-numba
+.PHONY: demo demo-fly evaluate test setup lint bench clean clean-numba
 
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -13,8 +13,11 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
-demo: setup  ## the simulated stack in real time: SITL vehicles, one companion per drone, a flight
-	$(VENV)/bin/groundstation stack $(MISSION)
+demo: setup  ## the simulated stack in real time: station, SITL (NatNet mocap), companions; drive it
+	$(VENV)/bin/groundstation sim $(MISSION)
+
+demo-fly: setup  ## the same, flying the mission once unattended, then stopping
+	$(VENV)/bin/groundstation sim $(MISSION) --fly
 
 evaluate: setup  ## the same mission in fast time: table, metrics.json and plots in out/
 	$(VENV)/bin/groundstation evaluate $(MISSION) --out out/$(notdir $(basename $(MISSION)))
@@ -23,8 +26,8 @@ test: setup  ## the test command CI runs (fast subset; slow/soak/bench markers e
 	$(PY) -m pytest -q
 
 lint: setup
-	$(VENV)/bin/ruff check groundstation tests bench
-	$(VENV)/bin/ruff format --check groundstation tests bench
+	$(VENV)/bin/ruff check groundstation tests bench examples
+	$(VENV)/bin/ruff format --check groundstation tests bench examples
 
 bench: setup  ## benchmarks (not part of pass/fail)
 	for b in bench/bench_*.py; do $(PY) $$b; done

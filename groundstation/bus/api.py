@@ -18,7 +18,8 @@ major version with ``error.code == "version"``. A reply is a :class:`Reply`: ``o
 ``result`` (the verb's result model as a dict), or not ``ok`` with an :class:`ErrorInfo` whose
 ``reasons`` say why (a refused state transition, a mission's line-numbered problems, a formation's
 failed checks). Requests are validated with ``extra="forbid"``; a malformed request is refused
-with ``error.code == "bad_request"`` and pydantic's message.
+with ``error.code == "bad_request"`` and pydantic's message. Results and stream messages ignore
+unknown fields, so a station may add one within a version without breaking older clients.
 
 Units and frames as on the rest of the bus: SI, world ENU z up, drone ids = MAVLink system ids.
 """
@@ -88,7 +89,15 @@ def stream_key(team: str, stream: Stream | str) -> str:
 
 
 class _Model(BaseModel):
+    """Requests: unknown fields are refused (``extra="forbid"``)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _Result(BaseModel):
+    """Results and stream messages: fields added within a version are ignored by older clients."""
+
+    model_config = ConfigDict(extra="ignore", frozen=True)
 
 
 # --- requests ------------------------------------------------------------------------------------
@@ -165,7 +174,7 @@ class Goto(Request):
 # --- results -------------------------------------------------------------------------------------
 
 
-class ErrorInfo(_Model):
+class ErrorInfo(_Result):
     code: str
     """bad_request, version, refused, invalid_mission, unknown_verb, timeout, internal, ..."""
     message: str
@@ -173,7 +182,7 @@ class ErrorInfo(_Model):
     details: dict[str, Any] = Field(default_factory=dict)
 
 
-class Reply(_Model):
+class Reply(_Result):
     v: int = API_VERSION
     ok: bool
     result: dict[str, Any] | None = None
@@ -195,7 +204,7 @@ class TeamState(StrEnum):
     ABORTED = "ABORTED"
 
 
-class Transition(_Model):
+class Transition(_Result):
     """The answer to a state-changing verb."""
 
     state: TeamState
@@ -203,7 +212,7 @@ class Transition(_Model):
     cause: str
 
 
-class MissionInfo(_Model):
+class MissionInfo(_Result):
     name: str
     source: str
     sha256: str
@@ -215,14 +224,14 @@ class MissionInfo(_Model):
     warnings: list[str] = Field(default_factory=list)
 
 
-class MissionText(_Model):
+class MissionText(_Result):
     """The loaded mission as accepted (what the console draws: geofence, obstacles, plan)."""
 
     info: MissionInfo
     text: str
 
 
-class ValidationResult(_Model):
+class ValidationResult(_Result):
     valid: bool
     source: str
     errors: list[str]
@@ -236,7 +245,7 @@ class ValidationResult(_Model):
 CheckStatus = Literal["pass", "warn", "fail"]
 
 
-class CheckItem(_Model):
+class CheckItem(_Result):
     name: str
     """companion, fc_link, ext_nav, mocap, params, battery, mission, start_position, geofence."""
     status: CheckStatus
@@ -245,7 +254,7 @@ class CheckItem(_Model):
     """None for a team-level item."""
 
 
-class PreflightReport(_Model):
+class PreflightReport(_Result):
     ok: bool
     """No item failed (warnings allowed)."""
     items: list[CheckItem]
@@ -261,7 +270,7 @@ class PreflightReport(_Model):
 LinkState = Literal["never", "ok", "warn", "lost"]
 
 
-class MocapHealth(_Model):
+class MocapHealth(_Result):
     state: str
     """OK, WARN or LOST (groundstation.mocap.health), or "none" without a mocap source."""
     rate_hz: float = 0.0
@@ -271,7 +280,7 @@ class MocapHealth(_Model):
     reason: str = ""
 
 
-class DroneStatus(_Model):
+class DroneStatus(_Result):
     id: int
     link: LinkState
     """ok while telemetry is fresh, warn after 1 s, lost after 4 s (as MAVProxy's swarm panel)."""
@@ -304,12 +313,12 @@ class DroneStatus(_Model):
     last_error: str = ""
 
 
-class DroneStates(_Model):
+class DroneStates(_Result):
     t: float
     drones: list[DroneStatus]
 
 
-class TeamStatus(_Model):
+class TeamStatus(_Result):
     team: str
     state: TeamState
     cause: str
@@ -339,7 +348,7 @@ class TeamStatus(_Model):
     """Sequence number of the newest event."""
 
 
-class StationEvent(_Model):
+class StationEvent(_Result):
     seq: int
     t: float
     """Station time, s."""
@@ -354,7 +363,7 @@ class StationEvent(_Model):
     drone: int | None = None
 
 
-class Decision(_Model):
+class Decision(_Result):
     """A formation or goto request checked by the FormationPlanner before anything flies."""
 
     id: int
@@ -380,14 +389,14 @@ class Decision(_Model):
     """Time the check took."""
 
 
-class BodyPose(_Model):
+class BodyPose(_Result):
     id: int
     pos: Vec3
     quat: Quat = (1.0, 0.0, 0.0, 0.0)
     valid: bool = True
 
 
-class PoseFrame(_Model):
+class PoseFrame(_Result):
     t: float
     drones: list[BodyPose]
     payload: BodyPose | None = None
