@@ -80,6 +80,9 @@ class BodySample:
     """s, the mocap system's own timestamp."""
     t_rx: float
     """s, receive time on the source's injected clock."""
+    latency: float = -1.0
+    """s from the measurement (camera mid-exposure) to the transmission, as the mocap system
+    reports it (NatNet's hi-res stamps and the server's clock frequency); −1 unknown."""
 
 
 @dataclass
@@ -327,6 +330,12 @@ class NatNetSource:
         if frame.tracked_models_changed and now - self._last_request > 1.0:
             self.request_models()
         axis, names, out = self.axis, self.names, []
+        info = self.server_info
+        lat = -1.0
+        if info is not None and info.clock_frequency > 0 and frame.stamp_mid_exposure > 0:
+            ticks = frame.stamp_transmit - frame.stamp_mid_exposure
+            if 0 <= ticks < info.clock_frequency:  # under a second: a plausible latency
+                lat = ticks / info.clock_frequency
         for rb in frame.rigid_bodies:
             pos = pos_to_enu(axis, rb.pos)
             q = _normalised(quat_to_enu(axis, rb.quat))
@@ -336,7 +345,7 @@ class NatNetSource:
             if not valid:
                 st.invalid += 1
             fn, ts, err = frame.frame, frame.timestamp, rb.mean_error
-            out.append(BodySample(rb.id, names.get(rb.id), pos, q, valid, err, fn, ts, now))
+            out.append(BodySample(rb.id, names.get(rb.id), pos, q, valid, err, fn, ts, now, lat))
         st.samples += len(out)
         return out
 

@@ -295,7 +295,7 @@ class StationService:
                 continue
             if relay and s.valid:
                 st = self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns))
-                age = max(now - s.t_rx, 0.0)
+                age = max(now - s.t_rx, 0.0) + max(s.latency, 0.0)  # measurement time
                 data = c.encode(
                     c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=wall - int(age * 1e9)
                 )

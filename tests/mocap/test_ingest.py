@@ -311,3 +311,24 @@ def test_bus_pose_source_on_a_zenoh_session() -> None:
     got = asyncio.run(main())
     assert sorted((s.body_id, s.frame) for s in got) == [(b, k) for b in (1, 101) for k in range(5)]
     assert all(0 <= s.t_rx - s.t_mocap < 1.0 for s in got)  # one clock: a latency
+
+
+def test_natnet_latency_from_the_hi_res_stamps() -> None:
+    """(transmit − mid-exposure) / the server's clock frequency, once the server has said it."""
+    from groundstation.mocap import natnet
+    from groundstation.mocap.ingest import NatNetSource
+
+    src = NatNetSource(clock=lambda: 5.0)
+    frame = natnet.FrameOfData(
+        frame=7,
+        rigid_bodies=(natnet.RigidBody(1, (0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), 0.001, 1),),
+        stamp_mid_exposure=1_000_000,
+        stamp_data_received=1_000_000,
+        stamp_transmit=1_120_000,
+    )
+    data = natnet.encode_frame(frame, version=(4, 1))
+    assert src.feed(data)[0].latency == -1.0  # no clock frequency yet
+    src.server_info = natnet.ServerInfo("Motive", (3, 0, 0, 0), (4, 1, 0, 0), 10_000_000)
+    s = src.feed(data)[0]
+    assert s.latency == pytest.approx(0.012)
+    assert s.pos == pytest.approx((0.0, 0.0, 1.0))
