@@ -14,11 +14,18 @@ import contextlib
 import logging
 import signal
 import sys
+from typing import Any
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("mission", nargs="?", default=None, help="mission file to load at start")
-    p.add_argument("--team", default="team1", help="team name in the bus keys (default team1)")
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="station configuration (YAML; see groundstation/station/config.py); flags override it",
+    )
+    p.add_argument("--team", default=None, help="team name in the bus keys (default team1)")
     p.add_argument(
         "--bus-listen",
         action="append",
@@ -34,14 +41,12 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bus", default=None, help="Zenoh JSON5 config file (router, TLS, ...)")
     p.add_argument(
         "--mocap",
-        default="bus",
+        default=None,
         metavar="SOURCE",
         help="natnet[:PORT] (OptiTrack NatNet, data port default 1511), bus (the SITL's bus "
         "poses; default) or none",
     )
-    p.add_argument(
-        "--mocap-host", default="127.0.0.1", help="address to receive NatNet on (default loopback)"
-    )
+    p.add_argument("--mocap-host", default=None, help="address to receive NatNet on (127.0.0.1)")
     p.add_argument(
         "--mocap-multicast",
         default=None,
@@ -51,7 +56,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--mocap-axis",
         choices=("yup", "zup"),
-        default="yup",
+        default=None,
         help="the mocap's up axis: yup (Motive's default) or zup",
     )
     p.add_argument(
@@ -60,24 +65,25 @@ def configure(p: argparse.ArgumentParser) -> None:
         metavar="HOST:PORT",
         help="NatNet command port to ask for the version and body names (Motive: HOST:1510)",
     )
-    p.add_argument("--mocap-rate", type=float, default=120.0, help="nominal mocap rate, Hz")
+    p.add_argument("--mocap-rate", type=float, default=None, help="nominal mocap rate, Hz (120)")
     p.add_argument(
         "--body",
         action="append",
         default=[],
         metavar="BODY=DRONE",
-        help="map a rigid body (id or name) to a drone id; default: id = drone id",
+        help="map a rigid body (id or name) to a drone id (adds to the config file's map); "
+        "default: body id = drone id",
     )
     p.add_argument(
         "--payload-body",
-        default="101",
+        default=None,
         help="rigid body (id or name) of the payload, or 'none' (default 101)",
     )
     p.add_argument(
         "--handover",
         type=float,
-        default=0.5,
-        help="m: the flight controllers' own take-off height before force control",
+        default=None,
+        help="m: the flight controllers' own take-off height before force control (0.5)",
     )
     p.add_argument(
         "--no-mocap-check",
@@ -91,41 +97,41 @@ def _body(s: str) -> int | str:
     return int(s) if s.isdigit() else s
 
 
-def _server(spec: str | None) -> tuple[str, int] | None:
-    if spec is None:
-        return None
-    host, sep, port = spec.rpartition(":")
-    if not sep or not port.isdigit():
-        raise SystemExit(f"--mocap-server {spec!r}: expected HOST:PORT, e.g. 127.0.0.1:1510")
-    return host, int(port)
-
-
-def build_config(args: argparse.Namespace):
-    from groundstation.bus.session import DEFAULT_ENDPOINT, BusConfig
-    from groundstation.station.model import StationConfig
-    from groundstation.station.service import MocapMap, ServiceConfig
-
-    bodies: dict[int | str, int] = {}
-    for item in args.body:
-        body, sep, drone = item.partition("=")
-        if not sep or not drone.isdigit():
-            raise SystemExit(f"--body {item!r}: expected BODY=DRONE, e.g. --body drone1=1")
-        bodies[_body(body)] = int(drone)
-    payload = None if args.payload_body == "none" else _body(args.payload_body)
-    listen = args.bus_listen or ([] if (args.bus or args.bus_connect) else [DEFAULT_ENDPOINT])
-    return ServiceConfig(
-        station=StationConfig(
-            team=args.team, handover=args.handover, mocap_required=not args.no_mocap_check
-        ),
-        bus=BusConfig(listen=listen, connect=args.bus_connect or (), config_file=args.bus),
-        mocap=args.mocap,
-        mocap_host=args.mocap_host,
-        mocap_multicast=args.mocap_multicast,
-        mocap_axis=args.mocap_axis,
-        mocap_server=_server(args.mocap_server),
-        mocap_map=MocapMap(bodies, payload),
-        mocap_rate_hz=args.mocap_rate,
-    )
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The flags the user gave, shaped as the configuration file."""
+    out: dict[str, Any] = {}
+    bus = {"listen": args.bus_listen, "connect": args.bus_connect, "config_file": args.bus}
+    bus = {k: v for k, v in bus.items() if v is not None}
+    if bus:
+        out["bus"] = bus
+    mocap = {
+        "source": args.mocap,
+        "host": args.mocap_host,
+        "multicast": args.mocap_multicast,
+        "server": args.mocap_server,
+        "axis": args.mocap_axis,
+        "rate_hz": args.mocap_rate,
+    }
+    mocap = {k: v for k, v in mocap.items() if v is not None}
+    if args.body:
+        bodies: dict[int | str, int] = {}
+        for item in args.body:
+            body, sep, drone = item.partition("=")
+            if not sep or not drone.isdigit():
+                raise SystemExit(f"--body {item!r}: expected BODY=DRONE, e.g. --body drone1=1")
+            bodies[_body(body)] = int(drone)
+        mocap["bodies"] = bodies
+    if args.payload_body is not None:
+        mocap["payload"] = None if args.payload_body == "none" else _body(args.payload_body)
+    if mocap:
+        out["mocap"] = mocap
+    if args.team is not None:
+        out["team"] = args.team
+    if args.handover is not None:
+        out["handover"] = args.handover
+    if args.no_mocap_check:
+        out["preflight"] = {"mocap_required": False}
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -137,7 +143,13 @@ def run(args: argparse.Namespace) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(levelname)s %(message)s",
     )
-    cfg = build_config(args)
+    from groundstation.station.config import ConfigError, load_config
+
+    try:
+        cfg = load_config(args.config, overrides(args)).service_config()
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     try:
         svc = StationService(cfg, args.mission)
     except api.ApiError as e:
@@ -176,10 +188,10 @@ def run(args: argparse.Namespace) -> int:
         where = ", ".join([*cfg.bus.listen, *cfg.bus.connect]) or str(cfg.bus.config_file)
         mission = svc.model.mission
         print(
-            f"station for team {args.team} on {where}; mocap {cfg.mocap}; "
+            f"station for team {cfg.station.team} on {where}; mocap {cfg.mocap}; "
             f"mission {mission.model.name if mission else '(none: upload one)'}\n"
             f"  drive it: from groundstation.client import connect_sync; "
-            f"gs = connect_sync({where.split(', ')[0]!r}, {args.team!r})",
+            f"gs = connect_sync({where.split(', ')[0]!r}, {cfg.station.team!r})",
             flush=True,
         )
         await task
