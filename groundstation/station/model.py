@@ -156,9 +156,11 @@ class CmdStep:
 @dataclass
 class WaitStep:
     what: str
-    pred: Callable[[float], bool]
+    pred: Callable[[float], bool] = lambda now: True
     timeout: float | None = None
     """None: wait forever (until the sequence is superseded)."""
+    at_least: float = 0.0
+    """s the step lasts even when ``pred`` holds at once (a settling time)."""
 
 
 @dataclass
@@ -398,7 +400,7 @@ class StationModel:
                     seq.on_fail("; ".join(seq.batch.failures()), now)
                     return
                 seq.batch = None
-            elif not st.pred(now):
+            elif now - seq.t_step < st.at_least or not st.pred(now):
                 if st.timeout is not None and now - seq.t_step > st.timeout:
                     self.seq = None
                     seq.on_fail(f"timed out after {st.timeout:.0f} s waiting for {st.what}", now)
@@ -421,12 +423,10 @@ class StationModel:
         assert self.mission is not None and self.live is not None
         plan, live = self.mission.plan, self.live
         t_hand = handover_time(plan, self.cfg.handover)
-        t_settle: list[float] = [0.0]
 
         def begin_stream(now: float) -> None:
             live.clock.jump(self.mission_time(now), t_hand, 0.0)
             self.streaming = True
-            t_settle[0] = now
 
         def go(now: float) -> None:
             live.clock.set_rate(self.mission_time(now), 1.0, self.cfg.ramp)
@@ -439,12 +439,9 @@ class StationModel:
                 self._airborne,
                 self.cfg.airborne_timeout,
             ),
-            WaitStep(
-                "the flight controllers' hover to settle",
-                lambda now, t=[None]: _elapsed(t, now, self.cfg.settle),
-            ),
+            WaitStep("the flight controllers' hover to settle", at_least=self.cfg.settle),
             CallStep(begin_stream),
-            WaitStep("the first setpoints", lambda now: now - t_settle[0] >= 0.15),
+            WaitStep("the first setpoints", at_least=0.15),
             CmdStep(c.CommandCode.START_CONTROL),
             CallStep(go),
         ]
@@ -988,12 +985,6 @@ class StationModel:
             commands=dataclasses.asdict(self.tracker.stats),
             events=self._event_seq,
         )
-
-
-def _elapsed(box: list, now: float, dt: float) -> bool:
-    if box[0] is None:
-        box[0] = now
-    return now - box[0] >= dt
 
 
 def _finite(x: float) -> float:
