@@ -61,3 +61,29 @@ def test_mission_depends_on_core_only() -> None:
             parts = name.split(".")
             if parts[0] == "groundstation" and len(parts) > 1:
                 assert parts[1] in ("core", "mission"), f"{path.name} imports {name}"
+
+
+def _groundstation_imports(folder: str) -> list[tuple[str, str]]:
+    out = []
+    for path in sorted((PKG / folder).rglob("*.py")):
+        for name in _imports(path):
+            parts = name.split(".")
+            if parts[0] == "groundstation" and len(parts) > 1:
+                out.append((path.name, parts[1]))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("shell", "allowed"),
+    [
+        ("station", {"core", "mission", "bus", "mocap", "station"}),
+        ("client", {"bus", "client"}),
+        ("mocap", {"mocap", "bus"}),
+        ("companion", {"core", "bus", "companion"}),
+    ],
+)
+def test_shells_do_not_reach_into_each_other(shell: str, allowed: set[str]) -> None:
+    """The station never imports the companion, SITL or console; the client and console reach the
+    station only through the API contract (bus/api.py)."""
+    for name, pkg in _groundstation_imports(shell):
+        assert pkg in allowed, f"{shell}/{name} imports groundstation.{pkg}"

@@ -146,16 +146,3 @@ class FlightHarness:
             if any(a is None or a.result != 0 for a in acks):
                 return False
         return True
-
-
-def handover_time(plan: Any, alt: float) -> float:
-    """First plan time at which every drone's reference is at or above ``alt`` (bisection): where
-    force control takes over from the flight controllers' own take-off."""
-    lo, hi = 0.0, plan.takeoff_end
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if plan.sample(mid).pos[:, 2].min() >= alt:
-            hi = mid
-        else:
-            lo = mid
-    return hi

@@ -418,7 +418,7 @@ class StationModel:
         return all((z := self.registry.z(i)) is not None and z > h for i in self.ids)
 
     def _takeoff_steps(self) -> list[SeqStep]:
-        from groundstation.companion.harness import handover_time
+        from groundstation.core.planning.reference import handover_time
 
         assert self.mission is not None and self.live is not None
         plan, live = self.mission.plan, self.live

@@ -12,9 +12,8 @@ import numpy as np
 
 from groundstation.bus import codec as c
 from groundstation.bus.session import AsyncBus, hub_config
-from groundstation.companion.harness import handover_time
 from groundstation.core.frames import GRAVITY
-from groundstation.core.planning.reference import compile_plan
+from groundstation.core.planning.reference import compile_plan, handover_time
 from groundstation.mission import load_mission
 from tests.e2e.conftest import Ports, Procs, Station, start_companion, start_sitl
 

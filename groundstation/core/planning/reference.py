@@ -414,3 +414,16 @@ def compile_plan(mission: Any) -> CompiledPlan:
         leader_index=index[leader],
         ids=ids,
     )
+
+
+def handover_time(plan: CompiledPlan, alt: float) -> float:
+    """First plan time at which every drone's reference is at or above ``alt`` (bisection): where
+    force control takes over from the flight controllers' own take-off."""
+    lo, hi = 0.0, plan.takeoff_end
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if plan.sample(mid).pos[:, 2].min() >= alt:
+            hi = mid
+        else:
+            lo = mid
+    return hi
