@@ -34,6 +34,11 @@ def _frame(k: int, z_up: dict[int, float]) -> bytes:
     return natnet.encode_frame(natnet.FrameOfData(frame=k, rigid_bodies=bodies, timestamp=k / RATE))
 
 
+async def _until(t: float) -> None:
+    """Sleep to an absolute deadline (the frame rate holds on a busy host)."""
+    await asyncio.sleep(max(0.0, t - time.monotonic()))
+
+
 def test_natnet_in_poses_out_health_and_api() -> None:
     bus_port, natnet_port = free_tcp_port(), free_base_port(1)
     cfg = ServiceConfig(
@@ -62,14 +67,15 @@ def test_natnet_in_poses_out_health_and_api() -> None:
             async with connect(f"tcp/127.0.0.1:{bus_port}", "svc") as gs:
                 events = gs.events_stream()
                 await gs.status()
+                t0 = time.monotonic()
                 for k in range(150):  # 1.5 s at 100 Hz; drone 2 jumps 3 m at frame 100 (outlier)
                     heights = {1: 0.06, 2: 3.06 if k == 100 else 0.06, 3: 0.06}
                     tx.sendto(_frame(k, heights), ("127.0.0.1", natnet_port))
-                    await asyncio.sleep(1 / RATE)
+                    await _until(t0 + (k + 1) / RATE)
                 drones = {d.id: d for d in (await gs.drones()).drones}
                 for k in range(150, 230):  # drone 3's body disappears: its health goes LOST
                     tx.sendto(_frame(k, {1: 0.06, 2: 0.06}), ("127.0.0.1", natnet_port))
-                    await asyncio.sleep(1 / RATE)
+                    await _until(t0 + (k + 1) / RATE)
                 later = {d.id: d for d in (await gs.drones()).drones}
                 seen = []
                 while True:
