@@ -40,10 +40,7 @@ from groundstation.core.payload_estimate import (  # noqa: E402
     estimate_payload,
     estimate_payload_many,
 )
-from groundstation.core.planning.equilibrium import (  # noqa: E402
-    cable_directions,
-    hanging_equilibrium,
-)
+from groundstation.core.planning.equilibrium import cable_directions  # noqa: E402
 from groundstation.evaluate.runner import RunConfig, run_mission  # noqa: E402
 from groundstation.mission import load_mission  # noqa: E402
 
@@ -169,18 +166,21 @@ def evaluate(name: str, run: dict[str, np.ndarray]) -> None:
 
 
 def timing() -> None:
+    """One call for n drones on a cone of taut cables around the payload (1 N a cable), exact
+    and with σ = 0.1 N of pull noise."""
     rng = np.random.default_rng(0)
-    print("\n### cost of one call (timeit, best of 5 × 200)\n")
+    print("\n### cost of one call (timeit, best of 5 × 200; every cable taut)\n")
     print("| drones | exact pulls | noisy pulls (σ 0.1 N) | iterations (noisy) |")
     print("|---|---|---|---|")
     for n in (3, 30):
         ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False) + rng.uniform(0.0, 0.1, n)
-        R, length = (0.7, 1.2) if n == 3 else (2.0, 2.5)
-        X = np.stack([R * np.cos(ang), R * np.sin(ang), 2.0 + rng.uniform(0.0, 0.1, n)], 1)
-        L = np.full(n, length)
+        tilt = np.deg2rad(rng.uniform(30.0, 40.0, n))
+        q = np.stack([np.sin(tilt) * np.cos(ang), np.sin(tilt) * np.sin(ang), -np.cos(tilt)], 1)
+        L = np.full(n, 1.2)
+        p = np.array([0.0, 0.0, 0.8])
+        X = p - L[:, None] * q
         m = np.full(n, 0.8)
-        eq = hanging_equilibrium(X, L, 0.1 * n)
-        d = eq.tensions[:, None] * cable_directions(X, eq.pos)
+        d = 1.0 * q  # 1 N a cable
         d[:, 2] -= m * GRAVITY
         dn = d + rng.normal(0.0, 0.1, d.shape)
         cells = []
@@ -188,8 +188,8 @@ def timing() -> None:
             call = lambda dd=dd, X=X, m=m, L=L: estimate_payload(X, dd, m, L)  # noqa: E731
             best = min(timeit.repeat(call, number=200, repeat=5))
             cells.append(f"{best / 200 * 1e6:.0f} µs")
-        it = estimate_payload(X, dn, m, L).iterations
-        print(f"| {n} ({int(eq.taut.sum())} taut) | {cells[0]} | {cells[1]} | {it} |")
+        est = estimate_payload(X, dn, m, L)
+        print(f"| {n} ({int(est.taut.sum())} taut) | {cells[0]} | {cells[1]} | {est.iterations} |")
 
 
 def main() -> None:
