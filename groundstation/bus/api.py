@@ -313,9 +313,27 @@ class DroneStatus(_Result):
     last_error: str = ""
 
 
+class PayloadEstimate(_Result):
+    """The payload's position and cable tensions from the force observers alone
+    (``core.payload_estimate``: each drone's D̂ + m g e3 is its cable's pull; least squares over
+    the taut cables with the cable lengths). Compare with the mocap's payload when it is tracked."""
+
+    ok: bool
+    pos: Vec3 | None
+    tensions: dict[int, float]
+    """N by drone id (0 for a slack cable, −1 unknown)."""
+    taut: list[int]
+    payload_mass: float
+    """kg, from the payload's balance (eq. 4); −1 unknown."""
+    residual: float
+    """N, how well the pulls fit the geometry."""
+    reason: str = ""
+
+
 class DroneStates(_Result):
     t: float
     drones: list[DroneStatus]
+    payload_estimate: PayloadEstimate | None = None
 
 
 class TeamStatus(_Result):

@@ -276,6 +276,7 @@ class StationModel:
         self.mission = m
         self.registry = Registry(list(m.model.ids), self.cfg.preflight.ext_nav_tolerance)
         self.live = LiveReference(m.plan)
+        self._team_params = m.model.team_params()
         self.planner = None
         self.preflight_report = None
         self.emit(
@@ -509,7 +510,7 @@ class StationModel:
         return self.status(now)
 
     def _api_drones(self, req: api.Empty, now: float) -> api.DroneStates:
-        return api.DroneStates(t=self.mission_time(now), drones=self.registry.statuses(now))
+        return self.drone_states(now)
 
     def _api_events(self, req: api.EventsRequest, now: float) -> dict[str, Any]:
         evs = [e for e in self.events if e.seq > req.after][: req.limit]
@@ -953,6 +954,47 @@ class StationModel:
             return None
         t = self.mission_time(now)
         return t, self.live.sample(t)
+
+    def payload_estimate(self, now: float) -> api.PayloadEstimate | None:
+        """The payload from the force observers (D̂, drone positions, cable lengths), or None
+        before telemetry. The mocap's drone position is used where fresh, else the FC's."""
+        from groundstation.core.payload_estimate import estimate_payload
+
+        if self.mission is None:
+            return None
+        team = self._team_params
+        n = len(self.ids)
+        x = np.full((n, 3), np.nan)
+        d = np.full((n, 3), np.nan)
+        for k, i in enumerate(self.ids):
+            r = self.registry[i]
+            t = r.telemetry
+            if t is None or r.link == "lost":
+                continue
+            x[k] = r.mocap_pos if r.mocap_pos is not None and r.mocap_valid else t.pos
+            d[k] = r.observer.force if r.observer is not None else t.d_hat
+        if not np.isfinite(d).any():
+            return None
+        est = estimate_payload(x, d, team.mass, team.cable_length)
+        return api.PayloadEstimate(
+            ok=bool(est.ok),
+            pos=tuple(map(float, est.pos)) if est.ok else None,
+            tensions={
+                i: float(est.tensions[k]) if np.isfinite(est.tensions[k]) else -1.0
+                for k, i in enumerate(self.ids)
+            },
+            taut=[i for k, i in enumerate(self.ids) if est.taut[k]],
+            payload_mass=_finite(est.payload_mass),
+            residual=_finite(est.residual),
+            reason=est.reason or "",
+        )
+
+    def drone_states(self, now: float) -> api.DroneStates:
+        return api.DroneStates(
+            t=self.mission_time(now),
+            drones=self.registry.statuses(now),
+            payload_estimate=self.payload_estimate(now),
+        )
 
     def status(self, now: float) -> api.TeamStatus:
         t = self.mission_time(now)

@@ -343,12 +343,7 @@ class StationService:
             self._publish_json(api.Stream.POSES, self._pose_frame(now))
             if n % round(POSES_HZ / DRONES_HZ) == 0:
                 self._check_health(now)
-                self._publish_json(
-                    api.Stream.DRONES,
-                    api.DroneStates(
-                        t=self.model.mission_time(now), drones=self.model.registry.statuses(now)
-                    ),
-                )
+                self._publish_json(api.Stream.DRONES, self.model.drone_states(now))
             if self._status_dirty or n % round(POSES_HZ / STATUS_HZ) == 0:
                 self._status_dirty = False
                 self._publish_json(api.Stream.STATUS, self.model.status(now))

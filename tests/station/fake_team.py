@@ -68,6 +68,8 @@ class FakeTeam:
         self._seen = 0
         self.lost_copies = 0
         self.silent: set[int] = set()
+        self.d_hat: dict[int, tuple[float, float, float]] = {}
+        """Force-observer estimates to report (default (0, 0, 9.4))."""
 
     def _answer(self, d: Drone, seq: int, cmd: c.Command) -> c.Ack | None:
         if seq in d.acks:
@@ -130,7 +132,7 @@ class FakeTeam:
                 p,
                 (0.0,) * 3,
                 (0.0,) * 3,
-                (0.0, 0.0, 9.4),
+                self.d_hat.get(i, (0.0, 0.0, 9.4)),
                 p,
                 0.0,
                 0.0,

@@ -180,3 +180,27 @@ def test_link_states_and_events(mission) -> None:
     assert rig.model.registry[1].link == "lost"
     texts = [e.text for e in rig.rec.events if e.code == "link"]
     assert texts[-2:] == ["drone 1 link ok → warn", "drone 1 link warn → lost"]
+
+
+def test_payload_estimate_from_the_observers(rig) -> None:
+    """D̂_i = −m_i g e3 + T_i u_i at a static equilibrium: the station recovers the payload's
+    position and the tensions from the observers alone."""
+    from groundstation.core.frames import GRAVITY
+    from groundstation.core.planning.equilibrium import hanging_equilibrium
+
+    _fly_to_pause(rig)
+    team = rig.model.mission.model.team_params()
+    ids = rig.model.ids
+    x = np.array([rig.team.drones[i].pos for i in ids])
+    eq = hanging_equilibrium(x, team.cable_length, float(team.payload_mass[0]))
+    assert eq.ok and eq.taut.all()
+    for k, i in enumerate(ids):
+        u = (eq.pos - x[k]) / np.linalg.norm(eq.pos - x[k])
+        d = -team.mass[k] * GRAVITY * np.array([0.0, 0.0, 1.0]) + eq.tensions[k] * u
+        rig.team.d_hat[i] = tuple(map(float, d))
+    rig.run(0.1)
+    est = rig.model.drone_states(rig.now).payload_estimate
+    assert est is not None and est.ok and est.taut == ids
+    np.testing.assert_allclose(est.pos, eq.pos, atol=1e-4)  # float32 on the bus
+    np.testing.assert_allclose([est.tensions[i] for i in ids], eq.tensions, rtol=1e-3)
+    assert est.payload_mass == pytest.approx(float(team.payload_mass[0]), rel=1e-3)
