@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "run the whole simulated stack: station, SITL vehicles (NatNet mocap), companions",
     ),
     "station": ("station", "run the ground-station service: mocap in, companions, missions, API"),
+    "console": ("console", "serve the operator's browser console (a client of the station)"),
     "stack": ("stack", "alias of `sim MISSION --fly`: the simulated stack flies the mission once"),
     "evaluate": ("evaluate", "fly a mission in fast time and report tracking metrics"),
     "gains": ("gains", "print the poles of every control loop and warn about bad ones"),
