@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         app.start()
-        print(f"[console] {app.url} (station {args.endpoint}, team {args.team})", flush=True)
+        print(f"console on {app.url} (station {args.endpoint}, team {args.team})", flush=True)
         while not stop.wait(0.5):
             pass
     except KeyboardInterrupt:

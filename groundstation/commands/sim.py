@@ -41,6 +41,10 @@ def configure(p: argparse.ArgumentParser) -> None:
         "--startup-timeout", type=float, default=90.0, help="s to wait for every process to start"
     )
     p.add_argument("--seed", type=int, default=0, help="simulation seed (wind, sensors)")
+    p.add_argument("--no-console", action="store_true", help="do not start the browser console")
+    p.add_argument(
+        "--console-port", type=int, default=8080, help="browser console's port on 127.0.0.1"
+    )
 
 
 def _exe() -> list[str]:
@@ -109,8 +113,14 @@ def companion_argv(mission: Path | str, team: str, hub: str, drone: int, fc_port
     ]
 
 
+def console_argv(mission: Path | str, team: str, hub: str, port: int) -> list[str]:
+    """``groundstation console`` on 127.0.0.1:``port``, drawing ``mission``."""
+    return ["console", "--endpoint", hub, "--team", team, "--port", str(port),
+            "--mission", str(mission)]  # fmt: skip
+
+
 def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
-    """Station, SITL, companions (in that order: the hub first)."""
+    """Station, SITL, companions (in that order: the hub first), then the console."""
     from groundstation.commands._procs import Proc
 
     exe = _exe()
@@ -123,6 +133,9 @@ def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
     for k, did in enumerate(ids):
         fc = args.base_port + 1 + 10 * k
         procs.append(Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc)]))
+    if not getattr(args, "no_console", True):
+        port = getattr(args, "console_port", 8080)
+        procs.append(Proc("console", [*exe, *console_argv(m, t, hub, port)]))
     return procs
 
 
@@ -148,6 +161,12 @@ def run(args: argparse.Namespace) -> int:
             f"gs = connect_sync({endpoint!r}, {args.team!r})",
             flush=True,
         )
+        if not args.no_console:
+            print(
+                f"[sim] browser console: http://127.0.0.1:{args.console_port} (the [console] "
+                "line says where it is if that port was taken)",
+                flush=True,
+            )
         if args.fly:
             from groundstation.commands.fly import fly_once
 

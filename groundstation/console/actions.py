@@ -36,6 +36,8 @@ from groundstation.console.model import ConsoleModel, Preview, geometry_from_tex
 T = TypeVar("T")
 
 NEEDS_PREFLIGHT = (TeamState.IDLE, TeamState.PREFLIGHT, TeamState.LANDED)
+PREFLIGHT_WAIT = 45.0
+"""s that Start keeps running preflight while it fails."""
 PREVIEW_INTERVAL = 0.03
 """s, the shortest time between two formation checks sent while dragging."""
 
@@ -201,7 +203,15 @@ class ConsoleActions:
                 )
             return False
         text, name = self.texts[info.sha256]
-        return self._load_geometry(text, name, info.sha256, info)
+        if not self._load_geometry(text, name, info.sha256, info):
+            return False
+        if self.model.mission_report[2] == "info":  # nothing uploaded here: say what flies
+            self.model.set_report(
+                f"{info.name} is loaded on the station",
+                [f"{len(info.drones)} drones, leader {info.leader}, plan {info.duration:.1f} s, "
+                 f"sha256 {info.sha256[:12]}", *(f"warning: {w}" for w in info.warnings)],
+            )  # fmt: skip
+        return True
 
     # --- the flight ------------------------------------------------------------------------
 
@@ -218,13 +228,29 @@ class ConsoleActions:
             self.model.notify("Preflight failed", "\n".join(fails[:8]), "error", session)
         return rep.ok
 
-    def start(self, session: int | None) -> bool:
-        """Preflight first where the team needs it, then start (arm, take off, fly the plan)."""
+    def start(self, session: int | None, preflight_wait: float = PREFLIGHT_WAIT) -> bool:
+        """Start the plan (the station arms and takes off first). A team on the ground runs
+        preflight first, again every second while it fails, for up to ``preflight_wait`` s
+        (links and navigation settle in the first seconds of a stack), as ``sim --fly`` does."""
         if not self._allowed(session, "start"):
             return False
         st = self.model.status
-        if (st is None or st.state in NEEDS_PREFLIGHT) and not self.preflight(session):
-            return False
+        if st is None or st.state in NEEDS_PREFLIGHT:
+            end = self.clock() + preflight_wait
+            while True:
+                rep = self._call(session, "preflight", self.station.preflight)
+                if rep is None:
+                    return False
+                self.model.set_preflight(rep)
+                if rep.ok:
+                    break
+                fails = [f"{'drone ' + str(i.drone) if i.drone else 'team'} {i.name}: {i.detail}"
+                         for i in rep.failures()]  # fmt: skip
+                if self.clock() >= end or self._stop.is_set():
+                    self.model.notify("Preflight failed", "\n".join(fails[:8]), "error", session)
+                    return False
+                self.model.set_busy("waiting for preflight: " + "; ".join(fails[:2]))
+                time.sleep(1.0)
         return self._call(session, "start", self.station.start, reason="console") is not None
 
     def command(self, session: int | None, verb: str) -> bool:
@@ -413,7 +439,7 @@ class ConsoleActions:
                     self.model.on_status(self.station.status())
                     if first:
                         for ev in self.station.events(after=-1, limit=100):
-                            self.model.on_event(ev)
+                            self.model.on_event(ev, live=False)
                         self.model.on_drones(self.station.drones())
                     first = False
                 self.sync_mission()

@@ -34,22 +34,30 @@ from groundstation.console.actions import ConsoleActions
 from groundstation.console.mesh import load_quadcopter
 from groundstation.console.model import ConsoleModel, Snapshot
 from groundstation.console.panels import LEVEL_COLOR, Panels
-from groundstation.console.scene import GizmoSet, SceneView
+from groundstation.console.scene import GizmoSet, SceneView, camera_for
 
 MIN_PERIOD = 1.0 / 60.0
 """s, the shortest time between two redraws (urgent changes wake the loop early)."""
 
 
 class Browser:
-    """One connected browser: its panel, its gizmos and how to flush its messages."""
+    """One connected browser: its panel, its gizmos, how to flush its messages, its camera."""
 
     def __init__(
-        self, session: int, panels: Panels, gizmos: GizmoSet, flush: Callable[[], None]
+        self,
+        session: int,
+        panels: Panels,
+        gizmos: GizmoSet,
+        flush: Callable[[], None],
+        camera: Any = None,
     ) -> None:
         self.session = session
         self.panels = panels
         self.gizmos = gizmos
         self.flush = flush
+        self.camera = camera
+        self.framed = ""
+        """sha256 of the mission the camera was last pointed at."""
 
 
 class ConsoleApp:
@@ -112,6 +120,7 @@ class ConsoleApp:
         notify: Callable[[str, str, str], None] | None = None,
         flush: Callable[[], None] = lambda: None,
         prefix: str = "/edit",
+        camera: Any = None,
     ) -> Browser:
         """Give ``session`` a panel on ``gui`` and gizmos on ``scene`` under ``prefix`` (a
         client's scene, or the server's in tests); the first session to attach takes control."""
@@ -121,7 +130,7 @@ class ConsoleApp:
         def moved(drone: int, gamma: tuple[float, float, float], phase: str) -> None:
             self.actions.edit_gamma(session, drone, gamma)
 
-        b = Browser(session, panels, GizmoSet(scene, moved, prefix=prefix), flush)
+        b = Browser(session, panels, GizmoSet(scene, moved, prefix=prefix), flush, camera)
         with self._lock:
             self.browsers[session] = b
         if took:
@@ -133,10 +142,12 @@ class ConsoleApp:
         def notify(title: str, body: str, level: str) -> None:
             client.add_notification(
                 title, body, color=LEVEL_COLOR.get(level, "blue"),  # type: ignore[arg-type]
-                auto_close_seconds=None if level == "error" else 6.0,
+                auto_close_seconds=20.0 if level == "error" else 6.0,
             )  # fmt: skip
 
-        self.attach(client.client_id, client.gui, client.scene, notify, client.flush)
+        self.attach(
+            client.client_id, client.gui, client.scene, notify, client.flush, camera=client.camera
+        )
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         self.detach(client.client_id)
@@ -158,6 +169,7 @@ class ConsoleApp:
             with self.server.atomic():
                 self.scene.update(snap)
                 for b in browsers:
+                    self._frame(b, snap)
                     b.gizmos.update(snap, snap.controller == b.session)
                     b.panels.refresh(snap)
             self.server.flush()
@@ -170,6 +182,19 @@ class ConsoleApp:
             if len(self.redraw_s) > 5000:
                 del self.redraw_s[:2500]
             return snap
+
+    def _frame(self, b: Browser, snap: Snapshot) -> None:
+        """Point a browser's camera at the team once per mission (new browsers start there)."""
+        geo = snap.geometry
+        if geo is None or b.framed == geo.sha256:
+            return
+        pos, look = camera_for(geo)
+        self.server.initial_camera.position = pos
+        self.server.initial_camera.look_at = look
+        if b.camera is not None:
+            b.camera.position = pos
+            b.camera.look_at = look
+        b.framed = geo.sha256
 
     def _run(self) -> None:
         period = 1.0 / self.rate

@@ -361,6 +361,12 @@ class ConsoleModel:
         with self.lock:
             self.drones = ds
             self._bump("drones")
+            est = getattr(ds, "payload_estimate", None)  # the station's observer-only estimate
+            if est is not None and est.ok and est.pos is not None:
+                self.estimate = PayloadEstimate(_v3(est.pos), dict(est.tensions))
+                self._bump("poses")
+            elif est is not None:
+                self.estimate = None
             err = {d.id: tracking_error(d) for d in ds.drones}
             if self.tracking.add(ds.t, err):
                 self.d_hat.add(ds.t, {d.id: norm3(d.d_hat) for d in ds.drones})
@@ -386,15 +392,15 @@ class ConsoleModel:
             self.poses = frame
             self._bump("poses")
 
-    def on_event(self, ev: StationEvent) -> None:
-        """A station event: logged once (by seq); severity ≤ 3 also notifies everyone."""
+    def on_event(self, ev: StationEvent, live: bool = True) -> None:
+        """A station event: logged once (by seq); a live one of severity ≤ 3 also notifies."""
         with self.lock:
             if ev.seq <= self._event_seq:
                 return
             self._event_seq = ev.seq
             self.log.append(LogLine(ev.t, ev.severity, ev.source, f"{ev.code}: {ev.text}"))
             self._bump("log")
-            if ev.severity <= 3:
+            if live and ev.severity <= 3:
                 self._notify(f"{ev.source}: {ev.code}", ev.text, "error", None)
 
     def on_decision(self, dec: Decision) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from groundstation.bus.api import TeamState
 from groundstation.console.mesh import Mesh
 from groundstation.console.model import (
     LOOK_COLORS,
@@ -25,6 +26,8 @@ from groundstation.console.model import (
     drone_look,
 )
 
+EDITABLE = (TeamState.FLYING, TeamState.PAUSED)
+"""Team states in which the station checks formation changes (the gizmos show)."""
 GREEN = (40, 190, 80)
 RED = (225, 45, 45)
 GREY = (150, 150, 150)
@@ -52,6 +55,13 @@ def box_edges(lo: Vec3, hi: Vec3) -> np.ndarray:
     pairs = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
              (0, 4), (1, 5), (2, 6), (3, 7)]  # fmt: skip
     return np.array([[c[a], c[b]] for a, b in pairs], dtype=np.float32)
+
+
+def camera_for(geo: MissionGeometry) -> tuple[Vec3, Vec3]:
+    """(position, look_at): behind and above the leader's start, the team in view."""
+    p0 = geo.leader_path[0]
+    look = (float(p0[0]) + 0.6, float(p0[1]), geo.floor_z + 1.0)
+    return (look[0] - 3.4, look[1] - 4.2, look[2] + 2.6), look
 
 
 def polyline(points: np.ndarray) -> np.ndarray:
@@ -136,7 +146,7 @@ class SceneView:
         add(s.add_grid("/room/floor", float(size[0]), float(size[1]), cell_size=0.5,
                        position=(float(mid[0]), float(mid[1]), geo.floor_z)))  # fmt: skip
         add(s.add_line_segments("/room/geofence", box_edges(geo.fence.lo, geo.fence.hi), FENCE,
-                                thickness=0.01))  # fmt: skip
+                                thickness=2.0, thickness_units="screen"))  # fmt: skip
         if geo.ceiling_z is not None:
             z = geo.ceiling_z
             add(s.add_box("/room/ceiling", (200, 200, 230), (float(size[0]), float(size[1]), 0.01),
@@ -158,7 +168,7 @@ class SceneView:
             add(s.add_arrows(f"/room/blower{k}_wind", wind, (40, 140, 220), shaft_radius=0.02,
                              head_radius=0.05))  # fmt: skip
         add(s.add_line_segments("/room/leader_path", polyline(geo.leader_path), (90, 90, 220),
-                                thickness=0.006))  # fmt: skip
+                                thickness=1.5, thickness_units="screen"))  # fmt: skip
 
     # --- the team -------------------------------------------------------------------------
 
@@ -376,7 +386,8 @@ class GizmoSet:
             self._followers = followers
             self._shown.clear()
             self._unlock_z = None
-        visible = enabled and lead is not None and bool(followers)
+        editable = snap.status is not None and snap.status.state in EDITABLE
+        visible = enabled and editable and lead is not None and bool(followers)
         if visible != self.enabled:
             for g in self.gizmos.values():
                 g.visible = visible
