@@ -142,6 +142,11 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(levelname)s %(message)s",
+        stream=sys.stdout,
+    )
+    # the station's events: state changes, refusals, failures (everything with -v)
+    logging.getLogger("groundstation.station.events").setLevel(
+        logging.DEBUG if args.verbose else logging.INFO
     )
     from groundstation.station.config import ConfigError, load_config
 

@@ -26,6 +26,30 @@ class StationApi:
         self.calls = 0
         self.errors: dict[str, int] = {}
 
+    SLOW = frozenset({api.Verb.UPLOAD_MISSION, api.Verb.LOAD_MISSION, api.Verb.VALIDATE})
+    """Verbs whose work (parsing and checking a mission: ~0.1–1 s) :meth:`prepare` can do
+    ahead on a worker thread, so the loop that relays poses and streams setpoints never waits."""
+
+    def prepare(self, verb: str, payload: bytes) -> None:
+        """Thread-safe: accept or check the request's mission ahead (the result is memoised in
+        ``model.prepared``; :meth:`handle` then finds it). Errors are left for :meth:`handle`."""
+        try:
+            v = api.Verb(verb)
+            if v not in self.SLOW:
+                return
+            req = api.request_model(v).model_validate_json(payload or b"{}")
+            prepared = self.model.prepared
+            if isinstance(req, api.UploadMission):
+                prepared.mission(req.text, req.filename)
+            elif isinstance(req, api.LoadMission):
+                from pathlib import Path
+
+                prepared.mission(Path(req.path).read_text(encoding="utf-8"), req.path)
+            elif isinstance(req, api.ValidateRequest) and req.text is not None:
+                prepared.report(req.text, req.filename)
+        except Exception:  # handle() reports every problem with its code
+            return
+
     def handle(self, verb: str, payload: bytes) -> bytes:
         """One request (the verb's request model as JSON; empty means defaults)."""
         return self.reply(verb, payload).model_dump_json().encode()

@@ -107,6 +107,47 @@ def refused(message: str, reasons: list[str] | None = None, code: str = "refused
     return ApiError(ErrorInfo(code=code, message=message, reasons=reasons or []))
 
 
+class Prepared:
+    """Missions accepted and reports computed ahead, off the station's loop (a worker thread
+    calls :meth:`mission` / :meth:`report`, then the loop's request finds the result here). A few
+    are kept, by (text, source)."""
+
+    KEEP = 4
+
+    def __init__(self) -> None:
+        self._missions: dict[tuple[str, str], Mission | ApiError] = {}
+        self._reports: dict[tuple[str, str], Any] = {}
+
+    @staticmethod
+    def _put(d: dict, key: tuple[str, str], value: Any) -> Any:
+        d[key] = value
+        while len(d) > Prepared.KEEP:
+            d.pop(next(iter(d)))
+        return value
+
+    def mission(self, text: str, source: str) -> Mission:
+        key = (text, source)
+        got = self._missions.get(key)
+        if got is None:
+            try:
+                got = accept_mission(text, source)
+            except ApiError as e:
+                got = e
+            self._put(self._missions, key, got)
+        if isinstance(got, ApiError):
+            raise got
+        return got
+
+    def report(self, text: str, source: str) -> Any:
+        from groundstation.mission.validate import validate_text
+
+        key = (text, source)
+        got = self._reports.get(key)
+        return (
+            got if got is not None else self._put(self._reports, key, validate_text(text, source))
+        )
+
+
 def accept_mission(text: str, source: str) -> Mission:
     """Validate mission text with the project's validator; raise with its line-numbered report."""
     from groundstation.core.planning.reference import compile_plan
@@ -204,6 +245,7 @@ class StationModel:
         self.epoch = int(epoch if epoch is not None else time.time_ns() // 1_000_000) & 0x7FFFFFFF
         self._wall = wall
         self.machine = Machine(since=now)
+        self.prepared = Prepared()
         self.tracker = CommandTracker()
         self.events: deque[api.StationEvent] = deque(maxlen=EVENTS_KEPT)
         self._event_seq = 0
@@ -469,6 +511,16 @@ class StationModel:
             if self.machine.state is TeamState.LANDING:
                 self._fire(Ev.LANDED, now, "every drone disarmed")
 
+        def again(reason: str, now: float) -> None:
+            """A LAND refused or never acked, or a drone still armed: say so and land again
+            (the team is never left airborne without a command in flight)."""
+            armed = [i for i in self.ids if self.registry.armed(i)]
+            self.emit(1, "land", f"landing {why}: {reason}; still armed: {armed}; LAND again", now)
+            if armed:
+                self._land_all(now, why)
+            else:
+                done(now)
+
         self._run(
             Sequence(
                 "land",
@@ -477,7 +529,7 @@ class StationModel:
                     WaitStep("every drone to disarm", landed, self.cfg.land_timeout),
                 ],
                 done,
-                lambda r, now: self.emit(1, "land", f"landing {why}: {r}", now),
+                again,
             ),
             now,
         )
@@ -523,7 +575,7 @@ class StationModel:
 
     def _api_upload_mission(self, req: api.UploadMission, now: float) -> api.MissionInfo:
         self._require(Ev.LOAD, now)
-        m = accept_mission(req.text, req.filename)
+        m = self.prepared.mission(req.text, req.filename)
         self._fire(Ev.LOAD, now, f"mission {m.model.name} loaded")
         self._install(m, now)
         return m.info()
@@ -542,15 +594,13 @@ class StationModel:
         return self._api_upload_mission(api.UploadMission(text=text, filename=str(p)), now)
 
     def _api_validate(self, req: api.ValidateRequest, now: float) -> api.ValidationResult:
-        from groundstation.mission.validate import validate_text
-
         if req.text is None:
             if self.mission is None:
                 raise refused("no mission loaded: upload one or pass text to validate")
             text, source = self.mission.text, self.mission.source
         else:
             text, source = req.text, req.filename
-        rep = validate_text(text, source)
+        rep = self.prepared.report(text, source)
         return api.ValidationResult(
             valid=rep.ok,
             source=source,

@@ -37,6 +37,10 @@ from groundstation.station.handler import StationApi
 from groundstation.station.model import Mission, StationConfig, StationModel, accept_mission
 
 log = logging.getLogger("groundstation.station")
+events_log = logging.getLogger("groundstation.station.events")
+"""Every station event, at a level from its MAV_SEVERITY (0–3 error, 4 warning, 5–6 info,
+7 debug): ``groundstation station`` prints info and above."""
+_LEVEL = {0: 40, 1: 40, 2: 40, 3: 40, 4: 30, 5: 20, 6: 20, 7: 10}
 
 SETPOINT_HZ = 50.0
 STATUS_HZ = 5.0
@@ -112,7 +116,7 @@ class _BusOutbox:
         svc.bus.publish(keys.command_key(svc.team, drone), data, reliable=True)
 
     def emit(self, event: api.StationEvent) -> None:
-        log.info("[%s] %s: %s", event.source, event.code, event.text)
+        events_log.log(_LEVEL[event.severity], "[%s] %s: %s", event.source, event.code, event.text)
         self.svc._publish_json(api.Stream.EVENTS, event, reliable=True)
 
     def decision(self, decision: api.Decision) -> None:
@@ -218,10 +222,20 @@ class StationService:
         """Zenoh's thread: hand the query to the loop, which answers it and drops it."""
         key = str(query.key_expr)
         payload = query.payload.to_bytes() if query.payload is not None else b""
+        verb = key.rsplit("/", 1)[-1]
         try:
-            self._loop.call_soon_threadsafe(self._answer, query, key, payload)
+            if verb in StationApi.SLOW:
+                asyncio.run_coroutine_threadsafe(self._answer_slow(query, key, payload), self._loop)
+            else:
+                self._loop.call_soon_threadsafe(self._answer, query, key, payload)
         except RuntimeError:  # loop closed
             query.drop()
+
+    async def _answer_slow(self, query: Any, key: str, payload: bytes) -> None:
+        """Missions are parsed and checked on a worker thread first (the loop keeps relaying
+        poses and streaming setpoints), then the request runs on the loop as any other."""
+        await asyncio.to_thread(self.api.prepare, key.rsplit("/", 1)[-1], payload)
+        self._answer(query, key, payload)
 
     def _answer(self, query: Any, key: str, payload: bytes) -> None:
         t0 = time.perf_counter()

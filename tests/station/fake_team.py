@@ -68,6 +68,8 @@ class FakeTeam:
         self._seen = 0
         self.lost_copies = 0
         self.silent: set[int] = set()
+        self.stuck: set[int] = set()
+        """Drones whose LAND never completes (they stay armed in the air)."""
         self.d_hat: dict[int, tuple[float, float, float]] = {}
         """Force-observer estimates to report (default (0, 0, 9.4))."""
 
@@ -113,7 +115,7 @@ class FakeTeam:
         for k, (i, d) in enumerate(self.drones.items()):
             if d.controlling and sp is not None:
                 d.pos = np.array(sp[1].pos[k], dtype=float)
-            elif d.landing:
+            elif d.landing and i not in self.stuck:
                 d.pos[2] = max(d.pos[2] - 0.5 * dt, 0.0)
                 if d.pos[2] <= 0.0:
                     d.armed, d.landing = False, False

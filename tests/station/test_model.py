@@ -204,3 +204,40 @@ def test_payload_estimate_from_the_observers(rig) -> None:
     np.testing.assert_allclose(est.pos, eq.pos, atol=1e-4)  # float32 on the bus
     np.testing.assert_allclose([est.tensions[i] for i in ids], eq.tensions, rtol=1e-3)
     assert est.payload_mass == pytest.approx(float(team.payload_mass[0]), rel=1e-3)
+
+
+def test_a_drone_that_never_disarms_is_landed_again_and_named(mission) -> None:
+    rig = make_rig(mission)
+    rig.model.cfg.land_timeout = 5.0
+    _fly_to_pause(rig)
+    rig.team.stuck.add(2)
+    rig.call(api.Verb.LAND)
+    rig.run(12.0)
+    assert rig.state() is S.LANDING
+    lands = [d for d, _, cmd in rig.rec.commands if cmd.code is c.CommandCode.LAND]
+    assert lands.count(2) >= 3 and lands.count(1) >= 2  # LAND again, to every drone
+    texts = [e.text for e in rig.rec.events if e.code == "land"]
+    assert texts and "still armed: [2]; LAND again" in texts[-1], texts
+    rig.team.stuck.clear()
+    assert rig.until(lambda: rig.state() is S.LANDED, 30)
+
+
+def test_slow_verbs_are_prepared_off_the_loop(rig, mission, monkeypatch) -> None:
+    """StationApi.prepare (a worker thread in the service) does the mission's parsing and checks;
+    the request on the loop then finds the result and does not do it again."""
+    import groundstation.station.model as model_mod
+    from groundstation.station.handler import StationApi
+
+    calls = []
+    real = model_mod.accept_mission
+    monkeypatch.setattr(model_mod, "accept_mission", lambda t, s: calls.append(s) or real(t, s))
+    h = StationApi(rig.model, lambda: rig.now)
+    body = api.UploadMission(text=mission.text, filename="up.yaml").model_dump_json().encode()
+    h.prepare("upload_mission", body)
+    assert calls == ["up.yaml"]
+    rep = api.Reply.model_validate_json(h.handle("upload_mission", body))
+    assert rep.ok and calls == ["up.yaml"]
+    bad = api.UploadMission(text="version: 1\n", filename="bad.yaml").model_dump_json().encode()
+    h.prepare("upload_mission", bad)  # a refusal is kept too, and reported by handle()
+    rep = api.Reply.model_validate_json(h.handle("upload_mission", bad))
+    assert not rep.ok and rep.error.code == "invalid_mission" and calls.count("bad.yaml") == 1
