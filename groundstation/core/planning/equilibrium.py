@@ -362,6 +362,8 @@ def _single(X: list[list[float]], L: list[float], F: list[float]) -> Equilibrium
             continue
         ey = [ey[0] / jn, ey[1] / jn, ey[2] / jn]
         jj = _dot(ey, v13)
+        if not abs(jj) > _DEGEN:  # collinear to rounding (coordinates near 1e154: the fuzz test)
+            continue
         ez = [
             ex[1] * ey[2] - ex[2] * ey[1],
             ex[2] * ey[0] - ex[0] * ey[2],
@@ -379,6 +381,8 @@ def _single(X: list[list[float]], L: list[float], F: list[float]) -> Equilibrium
     if best is None:
         return None  # the vectorised path names the cause
     _, p, act = best
+    if not all(math.isfinite(v) for v in p):
+        return None  # overflowed: the vectorised path decides
     qs = []
     slack = np.zeros(n)
     for m in range(n):

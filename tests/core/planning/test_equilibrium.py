@@ -199,3 +199,13 @@ def test_compiled_kernel_matches_numpy_path(n: int) -> None:
         np.testing.assert_allclose(a.pos, b.pos, atol=1e-9, equal_nan=True)
         np.testing.assert_allclose(a.tensions, b.tensions, rtol=1e-6, atol=1e-9, equal_nan=True)
         np.testing.assert_allclose(a.slack, b.slack, atol=1e-9, equal_nan=True)
+
+
+def test_huge_coordinates_are_refused_not_a_crash_or_nan() -> None:
+    """The validator's fuzz test found γ = 1.56e154: the three-sphere intersection divided by a
+    zero from rounding, and an overflowed point came back as ok with a NaN position."""
+    from groundstation.core.planning.equilibrium import hanging_equilibrium
+
+    x = np.array([[0.0, 0.0, 1.8], [1.0, 1.5636056610964128e154, 1.8], [1.0, -0.6, 1.8]])
+    eq = hanging_equilibrium(x, [1.2, 1.2, 1.2], 0.3)
+    assert not eq.ok and eq.reason
