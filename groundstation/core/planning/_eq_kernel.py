@@ -127,6 +127,8 @@ def equilibrium_kernel(X_all, L_all, F_all, pos, T_out, slack, taut, ok, cause):
                             continue
                         fx, fy, fz = fx / jn, fy / jn, fz / jn
                         jj = fx * vx + fy * vy + fz * vz
+                        if not abs(jj) > DEGEN:  # collinear to rounding (huge coordinates)
+                            continue
                         gx = ey * fz - ez * fy
                         gy = ez * fx - ex * fz
                         gz = ex * fy - ey * fx

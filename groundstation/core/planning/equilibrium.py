@@ -220,7 +220,7 @@ def _many_numpy(X: Array, L: Array, F: Array) -> EquilibriumBatch:
         ey, jn = _unit(v13 - i[..., None] * ex)
         j = np.sum(ey * v13, axis=-1)
         ez = _cross(ex, ey)
-        bad = (dab <= _DEGEN) | (jn <= _DEGEN)
+        bad = (dab <= _DEGEN) | (jn <= _DEGEN) | ~(np.abs(j) > _DEGEN)
         dabs = np.where(bad, 1.0, dab)
         js = np.where(bad, 1.0, j)
         x = (r1 * r1 - rb * rb + dabs * dabs) / (2 * dabs)
