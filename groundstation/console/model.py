@@ -51,8 +51,8 @@ MODE_LAND = 9
 LOW_BATTERY_PCT = 30
 PLOT_DT = 0.5
 """s between two plotted samples."""
-PLOT_WINDOW = 90.0
-"""s of history kept (the plots show the last 60 s at least)."""
+PLOT_WINDOW = 60.0
+"""s of history kept and plotted."""
 EVENTS_KEPT = 200
 CONFIRM_WINDOW = 10.0
 """s within which the second action of a two-step command must come."""
@@ -244,6 +244,7 @@ class Snapshot:
     blend: float
     busy: str
     estimate: PayloadEstimate | None
+    has_undo: bool = False
 
     def can_apply(self) -> bool:
         """An accepted, unapplied verdict on the edit as it stands now."""
@@ -564,6 +565,7 @@ class ConsoleModel:
         with self.lock:
             if self.edit is not None:
                 self.previous_formation = dict(self.edit.base)
+                self._bump("control")
             self.preview = replace(self.preview, decision=decision) if self.preview else None
             self.edit = None
             self._bump("edit", "preview", urgent=True)
@@ -630,6 +632,7 @@ class ConsoleModel:
                 blend=self.blend,
                 busy=self.busy,
                 estimate=self.estimate,
+                has_undo=self.previous_formation is not None,
             )
 
 

@@ -29,7 +29,7 @@ Notify = Callable[[str, str, str], None]
 
 LEVEL_COLOR = {"info": "blue", "success": "green", "warning": "yellow", "error": "red"}
 TABLE_PERIOD = 0.5
-PLOT_PERIOD = 1.0
+PLOT_PERIOD = 2.0
 SERIES_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
                  "#7f7f7f", "#bcbd22", "#17becf"]  # fmt: skip
 STATE_COLOR = {
@@ -200,7 +200,7 @@ class Panels:
             self.log = g.add_html("")
         self._control_buttons = [
             self.upload, self.start, self.preflight_btn, self.pause, self.resume, self.reset,
-            self.abort, self.estop, self.unlock, self.blend, self.cancel, self.undo,
+            self.abort, self.estop, self.unlock, self.blend,
         ]  # fmt: skip
 
     def _per_drone_plot(self, title: str, ids: tuple[int, ...], order: float) -> Any:
@@ -360,6 +360,7 @@ class Panels:
         self._set("verdict", self.verdict, "content", _verdict_html(snap))
         self._set("apply", self.apply, "disabled", not (mine and snap.can_apply()))
         self._set("cancel_dis", self.cancel, "disabled", not (mine and snap.edit is not None))
+        self._set("undo_dis", self.undo, "disabled", not (mine and snap.has_undo))
 
     def _plots(self, snap: Snapshot) -> None:
         ids = snap.plot_ids

@@ -36,6 +36,8 @@ PAYLOAD = (120, 70, 200)
 CABLE = (60, 60, 60)
 PAYLOAD_RADIUS = 0.08
 LABEL_LIFT = 0.18
+LABEL_EVERY = 3
+"""Pose frames per label move (the labels follow at a third of the scene rate)."""
 TENSION_FULL = 6.0
 """N drawn fully red on a tension-coloured cable."""
 
@@ -83,6 +85,7 @@ class SceneView:
         self.labels: dict[int, Any] = {}
         self._label_text: dict[int, str] = {}
         self._colors: np.ndarray | None = None
+        self._frames = 0
         self.cables = scene.add_line_segments(
             "/cables", np.zeros((1, 2, 3), np.float32), CABLE, thickness=0.012, visible=False
         )
@@ -122,7 +125,7 @@ class SceneView:
             self._build_static(snap.geometry)
         ids = snap.geometry.ids if snap.geometry else tuple(sorted(snap.plot_ids))
         if ids != self.ids:
-            self._build_team(ids)
+            self._build_team(ids, snap.geometry)
         if self._changed(snap, "poses", "poses"):
             self._poses(snap)
         if self._changed(snap, "looks", "drones", "status"):
@@ -172,7 +175,7 @@ class SceneView:
 
     # --- the team -------------------------------------------------------------------------
 
-    def _build_team(self, ids: tuple[int, ...]) -> None:
+    def _build_team(self, ids: tuple[int, ...], geo: MissionGeometry | None) -> None:
         self.ids = ids
         if self.drones is not None:
             self.drones.remove()
@@ -183,8 +186,13 @@ class SceneView:
         if n == 0:
             self.drones = None
             return
-        pos = np.zeros((n, 3), np.float32)
+        pos = np.zeros((n, 3), np.float32)  # until the first pose: the plan's start slots
         pos[:, 0] = np.arange(n) * 0.5
+        if geo is not None:
+            start = geo.leader_path[0]
+            for k, i in enumerate(ids):
+                pos[k] = start + np.asarray(geo.formation.get(i, (0.0, 0.0, 0.0)))
+                pos[k, 2] = geo.floor_z
         self.drones = self.scene.add_batched_meshes_simple(
             "/team/drones", self.vertices, self.faces,
             batched_wxyzs=np.tile(np.array([1.0, 0, 0, 0], np.float32), (n, 1)),
@@ -212,8 +220,10 @@ class SceneView:
             pos[k], quat[k] = b.pos, b.quat
         self.drones.batched_positions = pos
         self.drones.batched_wxyzs = quat
-        for i, k in index.items():
-            self.labels[i].position = tuple(map(float, pos[k] + [0, 0, LABEL_LIFT]))
+        self._frames += 1
+        if self._frames % LABEL_EVERY == 0:  # labels need no 30 Hz: a third of the messages
+            for i, k in index.items():
+                self.labels[i].position = tuple(map(float, pos[k] + [0, 0, LABEL_LIFT]))
         pay = f.payload
         if pay is not None and pay.valid:
             p = np.asarray(pay.pos, np.float32)
@@ -222,11 +232,13 @@ class SceneView:
             seg = np.stack([pos, np.broadcast_to(p, pos.shape)], axis=1)
             self.cables.points = seg
             est = snap.estimate
-            self.cables.colors = (
+            colors = (
                 tension_colors(np.array([est.tensions.get(i, 0.0) for i in self.ids]))
                 if est is not None
-                else np.broadcast_to(np.array(CABLE, np.uint8), seg.shape).copy()
+                else np.broadcast_to(np.array(CABLE, np.uint8), seg.shape)
             )
+            if not np.array_equal(colors, self.cables.colors):
+                self.cables.colors = colors
             self.cables.visible = True
         else:
             self.payload.visible = False
