@@ -153,6 +153,8 @@ class StationService:
         self._status_dirty = True
         self._queryable = None
         self._mocap_source = None
+        self._mocap_thread: Any = None
+        self._ids: frozenset[int] = frozenset()
         self._last_state = None
         self.ready = asyncio.Event()
 
@@ -242,6 +244,7 @@ class StationService:
         try:
             verb = key.rsplit("/", 1)[-1]
             query.reply(key, self.api.handle(verb, payload))
+            self._ids = frozenset(self.model.ids)  # a new mission may have other drones
         except Exception:
             log.exception("cannot answer %s", key)
         finally:
@@ -287,21 +290,24 @@ class StationService:
         return h
 
     def _on_samples(self, samples: list) -> None:
-        """Mocap samples (one frame): relay each accepted drone pose at once, then bookkeeping."""
+        """The mocap thread: one frame's samples. Each accepted drone pose is relayed at once
+        (the pose path never waits for the station's loop); the bookkeeping goes to the loop."""
         relay = self.cfg.mocap not in ("bus", "none")
         mmap = self.cfg.mocap_map
         now = self.clock()
         wall = self.wall_ns()
+        book: list[tuple[int, Any]] = []
+        payload = None
         for s in samples:
             if mmap.is_payload(s.body_id, s.name):
                 if s.valid:
-                    self.model.on_payload_pose(s.pos, now)
+                    payload = s.pos
                     if relay:
                         st = self._pose_stampers.setdefault(0, c.Stamper(0, self.wall_ns))
                         self.bus.publish(keys.payload_pose_key(self.team), st.encode(c.Pose(s.pos)))
                 continue
             drone = mmap.drone_of(s.body_id, s.name)
-            if drone is None or drone not in self.model.registry:
+            if drone is None or drone not in self._ids:
                 self.stats.unmapped_bodies += 1
                 continue
             if not self._health_of(drone).update(s, now):
@@ -317,13 +323,70 @@ class StationService:
                 self.bus.publish(keys.pose_key(self.team, drone), data)
                 self.stats.poses_relayed += 1
                 self.stats.pose_latency.append(self.clock() - s.t_rx)
-            self.model.on_mocap_pose(drone, s.pos, s.quat, s.valid, now)
+            book.append((drone, s))
+        self._to_loop(self._book, book, payload, now)
 
-    def _check_health(self, now: float) -> None:
-        for drone, h in self._health.items():
+    def _book(self, book: list[tuple[int, Any]], payload: Any, now: float) -> None:
+        """The loop: the frame's poses into the model."""
+        for drone, s in book:
+            self.model.on_mocap_pose(drone, s.pos, s.quat, s.valid, now)
+        if payload is not None:
+            self.model.on_payload_pose(payload, now)
+
+    def _check_health(self) -> None:
+        """The mocap thread, ~10 Hz: time-based health transitions, then the states to the loop."""
+        now = self.clock()
+        out = []
+        for drone, h in list(self._health.items()):
             h.check(now)
             h.pop_events()  # the model reports changes of state; keep the list from growing
-            self.model.on_mocap_health(drone, _health_model(h, now), now)
+            out.append((drone, _health_model(h, now)))
+        self._to_loop(self._book_health, out, now)
+
+    def _book_health(self, out: list[tuple[int, api.MocapHealth]], now: float) -> None:
+        for drone, health in out:
+            self.model.on_mocap_health(drone, health, now)
+
+    def _to_loop(self, fn: Any, *args: Any) -> None:
+        with contextlib.suppress(RuntimeError):  # the loop closed: shutting down
+            self._loop.call_soon_threadsafe(fn, *args)
+
+    async def _mocap_main(self, source: Any, started: Any, stop: Any) -> None:
+        """The mocap thread's own loop: the source, and the health checks."""
+        try:
+            await source.start(self._on_samples)
+        except BaseException as e:
+            started.set_exception(e)
+            return
+        started.set_result(None)
+        while not stop.is_set():
+            self._check_health()
+            await asyncio.sleep(1.0 / DRONES_HZ)
+        source.close()
+
+    async def _start_mocap(self) -> None:
+        """Run the mocap source on a thread of its own (its own event loop)."""
+        source = self._make_mocap()
+        if source is None:
+            return
+        import concurrent.futures
+        import threading
+
+        started: concurrent.futures.Future = concurrent.futures.Future()
+        self._mocap_stop = threading.Event()
+
+        def main() -> None:
+            asyncio.run(self._mocap_main(source, started, self._mocap_stop))
+
+        self._mocap_thread = threading.Thread(target=main, name="mocap", daemon=True)
+        self._mocap_thread.start()
+        await asyncio.wrap_future(started)
+        self._mocap_source = source
+
+    def _stop_mocap(self) -> None:
+        if self._mocap_thread is not None:
+            self._mocap_stop.set()
+            self._mocap_thread.join(2.0)
 
     # --- loops ----------------------------------------------------------------------------------
 
@@ -356,7 +419,6 @@ class StationService:
             now = self.clock()
             self._publish_json(api.Stream.POSES, self._pose_frame(now))
             if n % round(POSES_HZ / DRONES_HZ) == 0:
-                self._check_health(now)
                 self._publish_json(api.Stream.DRONES, self.model.drone_states(now))
             if self._status_dirty or n % round(POSES_HZ / STATUS_HZ) == 0:
                 self._status_dirty = False
@@ -394,6 +456,7 @@ class StationService:
             wall=lambda: self.wall_ns() * 1e-9,
         )
         self.api = StationApi(self.model, self.clock)
+        self._ids = frozenset(self.model.ids)
         t = self.team
         for kind, fn in (
             (keys.Kind.TELEMETRY, self._on_telemetry),
@@ -407,11 +470,8 @@ class StationService:
     async def run(self, stop: asyncio.Event) -> None:
         """Serve until ``stop`` is set."""
         self.open()
-        mocap = self._make_mocap()
         try:
-            if mocap is not None:
-                await mocap.start(lambda samples: self._on_samples(samples))
-                self._mocap_source = mocap
+            await self._start_mocap()
             self.model.emit(
                 6,
                 "started",
@@ -422,8 +482,7 @@ class StationService:
             self.ready.set()
             await asyncio.gather(self._control_loop(stop), self._stream_loop(stop))
         finally:
-            if mocap is not None:
-                mocap.close()
+            self._stop_mocap()
             if self._queryable is not None:
                 self._queryable.undeclare()
             self.bus.close()
