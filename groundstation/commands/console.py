@@ -25,6 +25,12 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="mission file to draw when the station flies it (else the station's or an upload)",
     )
     p.add_argument("--rate", type=float, default=30.0, help="scene updates per second")
+    p.add_argument(
+        "--preview-hz",
+        type=float,
+        default=8.0,
+        help="most formation checks a second while a gizmo is dragged (the station's load)",
+    )
     p.add_argument("--stats", type=Path, default=None, help="write timing statistics here (JSON)")
 
 
@@ -43,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         rate=args.rate,
         mission_file=args.mission,
         stats_file=args.stats,
+        preview_interval=1.0 / max(args.preview_hz, 0.1),
     )
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -38,8 +38,10 @@ T = TypeVar("T")
 NEEDS_PREFLIGHT = (TeamState.IDLE, TeamState.PREFLIGHT, TeamState.LANDED)
 PREFLIGHT_WAIT = 45.0
 """s that Start keeps running preflight while it fails."""
-PREVIEW_INTERVAL = 0.03
-"""s, the shortest time between two formation checks sent while dragging."""
+PREVIEW_INTERVAL = 0.125
+"""s, the shortest time between two formation checks sent while dragging (8 a second). The
+station checks on its loop: 12-30 checks a second for 20 s stalled its pose relay long enough
+for the SITL flight controllers' EKF failsafe (all drones to LAND); 8 a second did not."""
 
 
 def _reasons(e: ApiError) -> str:

@@ -30,7 +30,7 @@ import numpy as np
 import viser
 
 from groundstation.client import Station
-from groundstation.console.actions import ConsoleActions
+from groundstation.console.actions import PREVIEW_INTERVAL, ConsoleActions
 from groundstation.console.mesh import load_quadcopter
 from groundstation.console.model import ConsoleModel, Snapshot
 from groundstation.console.panels import LEVEL_COLOR, Panels
@@ -73,13 +73,17 @@ class ConsoleApp:
         mission_file: Path | None = None,
         clock: Callable[[], float] = time.monotonic,
         stats_file: Path | None = None,
+        preview_interval: float = PREVIEW_INTERVAL,
     ) -> None:
         self.station = station
         self.rate = float(rate)
         self.clock = clock
         self.stats_file = stats_file
         self.model = ConsoleModel()
-        self.actions = ConsoleActions(station, self.model, mission_file=mission_file, clock=clock)
+        self.actions = ConsoleActions(
+            station, self.model, mission_file=mission_file, clock=clock,
+            preview_interval=preview_interval,
+        )  # fmt: skip
         self.server = viser.ViserServer(
             host=host, port=port, label="groundstation console", verbose=False
         )

@@ -255,6 +255,7 @@ def test_the_preview_worker_answers_a_drag_within_100_ms(
     b = _panels(console)
     airborne(live, console)
     console.draw()  # the gizmos exist from the first redraw on
+    console.actions.preview_interval = 0.03  # the fake station has no loop to stall
     console.actions.start_worker("preview")
     console._loop = threading.Thread(target=console._run, daemon=True)  # the update loop only
     console._loop.start()
