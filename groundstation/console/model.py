@@ -49,6 +49,8 @@ LOOK_COLORS: dict[str, tuple[int, int, int]] = {
 MODE_LAND = 9
 """ArduCopter's LAND custom mode."""
 LOW_BATTERY_PCT = 30
+GAMMA_DECIMALS = 3
+"""γ edits are kept to the millimetre."""
 PLOT_DT = 0.5
 """s between two plotted samples."""
 PLOT_WINDOW = 60.0
@@ -513,7 +515,9 @@ class ConsoleModel:
             g = tuple(float(x) for x in gamma)
             if len(g) != 3 or not all(math.isfinite(x) for x in g):
                 raise ValueError(f"γ must be 3 finite numbers, got {g}")
-            g = _v3(g)
+            g = _v3(
+                round(x, GAMMA_DECIMALS) + 0.0 for x in g
+            )  # a browser's float32 echo is no edit
             if not self.unlock_z:
                 old = ed.gammas.get(drone, ed.base.get(drone, (0.0, 0.0, 0.0)))
                 g = (g[0], g[1], old[2])

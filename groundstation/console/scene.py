@@ -379,7 +379,9 @@ class GizmoSet:
             with self._lock:
                 if event.phase == "start":
                     self.dragging.add(drone)
-                elif event.phase == "end":
+                elif drone not in self.dragging:
+                    return  # not the operator's drag: an echo of a pose the console set
+                if event.phase == "end":
                     self.dragging.discard(drone)
             self.on_move(drone, (pos[0], pos[1], pos[2]), event.phase)
 

@@ -286,3 +286,23 @@ def test_the_console_is_only_a_client_of_the_station() -> None:
                 assert not n.startswith((*banned, "zenoh")), (path.name, n)
                 if n.startswith("groundstation.bus"):
                     assert n == "groundstation.bus.api", (path.name, n)  # the contract's models
+
+
+def test_a_pose_echo_is_no_edit(console: ConsoleApp, live: LiveStation) -> None:
+    """An update without a drag start (the browser echoing a pose the console set) and float32
+    noise on a γ change nothing: no revision, no formation check."""
+    import asyncio
+
+    from viser import _messages as vm
+    from viser.infra import ClientId
+
+    _panels(console)
+    airborne(live, console)
+    console.draw()
+    msg = vm.TransformControlsUpdateMessage("/edit/slot2", (1.0, 0, 0, 0), (1.3, 0.8, 0.0))
+    handler = console.server._websock_server._handle_incoming_message
+    loop = console.server.get_event_loop()
+    asyncio.run_coroutine_threadsafe(handler(ClientId(0), msg), loop).result(5)
+    assert console.model.edit is None
+    rev = console.model.set_gamma(2, (1.3, 0.8, 0.0))
+    assert console.model.set_gamma(2, (np.float32(1.3), np.float32(0.8), 0.0)) == rev
