@@ -321,6 +321,7 @@ class ConsoleModel:
         self.preflight: PreflightReport | None = None
         self.edit: FormationEdit | None = None
         self.preview: Preview | None = None
+        self._last_rev = 0
         self.controller: int | None = None
         self.sessions: list[int] = []
         self.log: deque[LogLine] = deque(maxlen=EVENTS_KEPT)
@@ -499,7 +500,8 @@ class ConsoleModel:
     def _begin_edit(self) -> FormationEdit:
         if self.edit is None:
             base = self._flying_gammas()
-            self.edit = FormationEdit(base=dict(base), gammas=dict(base))
+            # revisions go on across edits: an old edit's verdict never answers a new one
+            self.edit = FormationEdit(base=dict(base), gammas=dict(base), rev=self._last_rev)
         return self.edit
 
     def _flying_gammas(self) -> dict[int, Vec3]:
@@ -525,6 +527,7 @@ class ConsoleModel:
                 return ed.rev
             ed.gammas[drone] = g
             ed.rev += 1
+            self._last_rev = ed.rev
             ed.moved_by_input = by_input
             self._bump("edit", urgent=True)
             return ed.rev
@@ -585,6 +588,7 @@ class ConsoleModel:
                 self.blend = float(blend)
                 if self.edit is not None:
                     self.edit.rev += 1  # the verdict depends on the blend
+                    self._last_rev = self.edit.rev
                     self._bump("edit", urgent=True)
 
     # --- notices ---------------------------------------------------------------------------

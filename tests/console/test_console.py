@@ -306,3 +306,21 @@ def test_a_pose_echo_is_no_edit(console: ConsoleApp, live: LiveStation) -> None:
     assert console.model.edit is None
     rev = console.model.set_gamma(2, (1.3, 0.8, 0.0))
     assert console.model.set_gamma(2, (np.float32(1.3), np.float32(0.8), 0.0)) == rev
+
+
+def test_a_new_edit_after_an_applied_one_gets_its_verdict() -> None:
+    """Revisions go on across edits: the applied edit's verdict (kept for the plots) must not
+    shadow the next edit's (it did: the side swap after a widen stayed 'checking…')."""
+    from groundstation.console.model import Preview
+    from tests.client import decision
+
+    m = ConsoleModel()
+    m.connect(1)
+    for k in range(5):
+        rev = m.set_gamma(2, (1.0 + 0.1 * k, 0.6, 0.0))
+    m.set_preview(Preview(rev, decision(id=1)))
+    m.applied(decision(id=1, applied=True))
+    new = m.set_gamma(2, (1.0, -0.6, 0.0))
+    assert new > rev
+    m.set_preview(Preview(new, decision(id=2, accepted=False)))
+    assert m.preview.rev == new and m.edit_request() is None
