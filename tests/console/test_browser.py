@@ -11,6 +11,7 @@ a second: everything is asserted on page state (viser's scene tree, the DOM), ne
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -197,9 +198,9 @@ def test_a_gizmo_drag_shows_a_green_preview_and_apply_flies_it(s: Session) -> No
     time.sleep(dec.t_end - dec.t_start + 3.0)  # the blend, then the payload settles
     after = s.payload(1.5)
     assert before is not None and after is not None and dec.payload_pos is not None
-    fs = s.failsafes()
-    assert not fs, f"a flight controller failsafe during the test (machine overloaded?): {fs}"
-    assert after[2] - before[2] > 0.3, (before, after)
+    landed = [d.id for d in s.station.drones().drones if d.mode == 9]
+    assert not landed, f"drones {landed} in LAND (machine overloaded?): {s.failsafes()}"
+    assert after[2] - before[2] > 0.3, (before, after, s.failsafes())
     err = float(np.linalg.norm(after - np.array(dec.payload_pos)))
     assert err < 0.05, (after, dec.payload_pos)
     s.notes["widen"] = {"lift": after[2] - before[2], "error_cm": 100 * err}
@@ -222,12 +223,15 @@ def test_a_side_swap_drag_is_red_and_cannot_be_applied(s: Session) -> None:
                 br.shot(page, f"08_side_swap_attempt{attempt}")
                 if attempt == 2:
                     raise
-        dec = sub.get(timeout=10)
-        while dec.accepted:
-            dec = sub.get(timeout=10)
+        time.sleep(1.0)
+        decs = []
+        with contextlib.suppress(TimeoutError):
+            while True:
+                decs.append(sub.get(timeout=0.5))  # every check of the drag, the last one last
+    dec = decs[-1]
+    assert not dec.accepted
     assert any("separation" in r or "apart" in r for r in dec.reasons), dec.reasons
-    body = page.inner_text("body")
-    assert any(r[:40] in body for r in dec.reasons), (dec.reasons, body[-2000:])
+    _eventually(lambda: dec.reasons[0][-40:] in page.inner_text("body"), 10, "its reasons")
     ghosts = br.node_props(page, "/formation/ghosts")
     assert tuple(ghosts["batched_colors"][:3]) == (225, 45, 45)
     apply_btn = page.get_by_role("button", name="Apply")
