@@ -112,13 +112,19 @@ class Panels:
 
     def _build(self) -> None:
         g, a, s = self.gui, self.actions, self.session
-        self.head = g.add_html("<b>connecting to the station…</b>")
-        self.take = g.add_button("Take control", icon=viser.Icon.HAND_STOP)
+        # the team's state, control and LAND ALL in a window of their own, floating over the
+        # scene's bottom-left corner: visible however the main panel is scrolled
+        self.safety = g.add_panel()
+        with self.safety.add_tab("Team", viser.Icon.DRONE):
+            self.head = g.add_html("<b>connecting to the station…</b>")
+            self.land_all = g.add_button(
+                "LAND ALL", color="orange", icon=viser.Icon.PLANE_ARRIVAL,
+                hint="Land every drone where it is (any browser, any time; hotkey L)",
+            )  # fmt: skip
+            self.take = g.add_button("Take control", icon=viser.Icon.HAND_STOP)
+        with contextlib.suppress(AttributeError, TypeError, ValueError):
+            self.safety.float(x=15, y=-15, width=360)
         self._on(self.take, self._toggle_control)
-        self.land_all = g.add_button(
-            "LAND ALL", color="orange", icon=viser.Icon.PLANE_ARRIVAL,
-            hint="Land every drone where it is (any browser, any time; hotkey L)",
-        )  # fmt: skip
         self._on(self.land_all, lambda: a.land_all(s))
         with contextlib.suppress(AttributeError, TypeError, ValueError):
             land_cmd = g.add_command("Land all", hotkey="L", description="land every drone")

@@ -60,10 +60,13 @@ def box_edges(lo: Vec3, hi: Vec3) -> np.ndarray:
 
 
 def camera_for(geo: MissionGeometry) -> tuple[Vec3, Vec3]:
-    """(position, look_at): behind and above the leader's start, the team in view."""
-    p0 = geo.leader_path[0]
-    look = (float(p0[0]) + 0.6, float(p0[1]), geo.floor_z + 1.0)
-    return (look[0] - 3.4, look[1] - 4.2, look[2] + 2.6), look
+    """(position, look_at): behind and above the team's start, the formation in view."""
+    g = np.array([(0.0, 0.0, 0.0), *geo.formation.values()])
+    c = np.asarray(geo.leader_path[0]) + g.mean(axis=0)
+    span = float(np.ptp(g[:, :2], axis=0).max()) if len(g) > 1 else 1.0
+    d = 2.2 + span
+    look = (float(c[0]), float(c[1]), geo.floor_z + 1.0)
+    return (look[0] - 0.8 * d, look[1] - d, look[2] + 0.8 * d), look
 
 
 def polyline(points: np.ndarray) -> np.ndarray:
@@ -302,7 +305,7 @@ class SceneView:
             self.ghosts = self.scene.add_batched_meshes_simple(
                 "/formation/ghosts", self.vertices, self.faces,
                 batched_wxyzs=np.tile(np.array([1.0, 0, 0, 0], np.float32), (n, 1)),
-                batched_positions=local, batched_colors=color, opacity=0.4, lod="off",
+                batched_positions=local, batched_colors=color, opacity=0.6, lod="off",
                 cast_shadow=False, receive_shadow=False,
             )  # fmt: skip
             self._ghost_n = n
