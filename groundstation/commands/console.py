@@ -52,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
         preview_interval=1.0 / max(args.preview_hz, 0.1),
     )
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for sig in (signal.SIGINT, signal.SIGTERM):  # after the Zenoh session took its own SIGINT
+        signal.signal(sig, lambda *_: stop.set())
     try:
         app.start()
         print(f"console on {app.url} (station {args.endpoint}, team {args.team})", flush=True)
