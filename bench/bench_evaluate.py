@@ -20,39 +20,18 @@ Usage: python bench/bench_evaluate.py [--teams 100] [--batched-seconds 20] [--co
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import time
 from pathlib import Path
 
 import numba
+from _probe import speed_probe
 
 from groundstation.evaluate.runner import RunConfig, run_mission
 from groundstation.mission import load_mission
 
 EXP1 = Path(__file__).resolve().parents[1] / "mission_files" / "paper_exp1_dynamic_formation.yaml"
-
-
-def _speed_probe() -> float:
-    """Best of 20 timings (ms) of a fixed compiled loop: this shared VM's speed drifts by up to
-    2x within minutes, so figures are comparable only beside this number (2.1 ms when quiet)."""
-    from numba import njit
-
-    @njit(cache=False)
-    def work(n: int) -> float:
-        s = 0.0
-        for i in range(n):
-            s += math.sin(i * 1e-3)
-        return s
-
-    work(10)
-    best = math.inf
-    for _ in range(20):
-        t0 = time.perf_counter()
-        work(200_000)
-        best = min(best, time.perf_counter() - t0)
-    return best * 1e3
 
 
 def main() -> None:
@@ -66,7 +45,7 @@ def main() -> None:
     args = ap.parse_args()
     fast = not args.reference
     mission = load_mission(EXP1)
-    probe = _speed_probe()
+    probe = speed_probe()
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, load {os.getloadavg()[0]:.2f}, "

@@ -68,6 +68,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+from _probe import speed_probe
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL_MISSION = ROOT / "tests" / "e2e" / "missions" / "exp1_short.yaml"
@@ -128,27 +129,6 @@ plan:
 
 
 # --- measuring helpers --------------------------------------------------------------------------
-
-
-def _speed_probe() -> float:
-    """bench_evaluate.py's probe: best of 20 timings (ms) of a fixed compiled loop (2.1 when
-    quiet), so figures on this shared VM are compared only beside it."""
-    from numba import njit
-
-    @njit(cache=False)
-    def work(n: int) -> float:
-        s = 0.0
-        for i in range(n):
-            s += math.sin(i * 1e-3)
-        return s
-
-    work(10)
-    best = math.inf
-    for _ in range(20):
-        t0 = time.perf_counter()
-        work(200_000)
-        best = min(best, time.perf_counter() - t0)
-    return best * 1e3
 
 
 _TICK = os.sysconf("SC_CLK_TCK")
@@ -1198,7 +1178,7 @@ def main() -> None:
         commit = commit.stdout.strip() + (" + uncommitted changes in groundstation/" * bool(dirty))
     if Path(groundstation.__file__).resolve().parents[1] != ROOT:
         raise SystemExit(f"groundstation is imported from {groundstation.__file__}, not {ROOT}")
-    probe0 = _speed_probe()
+    probe0 = speed_probe()
     meta = {
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "commit": commit,
@@ -1229,7 +1209,7 @@ def main() -> None:
             raise SystemExit(r.stdout[-3000:] + r.stderr[-3000:])
     big = _run(mission, args.drones, args, small=False)
     small = None if args.no_small else _run(SMALL_MISSION, 3, args, small=True)
-    meta["probe_end_ms"] = _speed_probe()
+    meta["probe_end_ms"] = speed_probe()
     meta["load_end"] = os.getloadavg()
     meta["run_s"] = time.monotonic() - t_start
     rows = _report(big, small, meta, args)
