@@ -264,6 +264,7 @@ class StationModel:
         self.payload_pos: tuple[float, float, float] | None = None
         self.params_diff: Mapping[int, list[str]] | None = None
         self._land_sent = False
+        self._disarmed_since: float | None = None
         self._land_seen = False
         if mission is not None:
             self._install(mission, now)
@@ -975,6 +976,27 @@ class StationModel:
                 except ApiError as e:
                     self.emit(3, "decision", f"scheduled decision {did} not applied: {e}", now)
         self._plan_progress(now)
+        self._check_disarmed(now)
+
+    def _check_disarmed(self, now: float) -> None:
+        """Every drone disarmed for 2 s while the station thinks the team flies (the flight
+        controllers' own failsafes landed them): the team is ABORTED, not left FLYING or PAUSED."""
+        state = self.machine.state
+        if state not in (TeamState.FLYING, TeamState.PAUSED) or self.seq is not None:
+            self._disarmed_since = None
+            return
+        fresh = all(self.registry[i].link == "ok" for i in self.ids)
+        if not (fresh and all(not self.registry.armed(i) for i in self.ids)):
+            self._disarmed_since = None
+            return
+        if self._disarmed_since is None:
+            self._disarmed_since = now
+        elif now - self._disarmed_since >= 2.0:
+            self._disarmed_since = None
+            self.streaming = False
+            why = "every drone disarmed without the station's landing (flight-controller failsafes)"
+            self.emit(2, "disarmed", why, now)
+            self._fire(Ev.FAILED, now, why)
 
     def _plan_progress(self, now: float) -> None:
         live, m = self.live, self.mission

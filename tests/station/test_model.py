@@ -241,3 +241,14 @@ def test_slow_verbs_are_prepared_off_the_loop(rig, mission, monkeypatch) -> None
     h.prepare("upload_mission", bad)  # a refusal is kept too, and reported by handle()
     rep = api.Reply.model_validate_json(h.handle("upload_mission", bad))
     assert not rep.ok and rep.error.code == "invalid_mission" and calls.count("bad.yaml") == 1
+
+
+def test_a_team_landed_by_its_failsafes_is_aborted_not_left_paused(rig) -> None:
+    _fly_to_pause(rig)
+    for d in rig.team.drones.values():  # every flight controller landed and disarmed on its own
+        d.armed, d.controlling = False, False
+    rig.run(1.0)
+    assert rig.state() is S.PAUSED  # not at once: 2 s of every drone disarmed
+    rig.run(1.5)
+    assert rig.state() is S.ABORTED and "flight-controller failsafes" in rig.model.machine.cause
+    assert rig.model.setpoints(rig.now) is None
