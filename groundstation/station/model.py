@@ -781,6 +781,12 @@ class StationModel:
 
     # --- formation and leader moves -------------------------------------------------------------
 
+    def _planner(self, now: float):
+        """The planner holding the live formation once one is committed, else a fresh one over
+        the plan's γ at ``now`` (the plan's formation moves with τ)."""
+        assert self.live is not None
+        return self.planner if self.live.gamma_live is not None else self._new_planner(now)
+
     def _new_planner(self, now: float):
         from groundstation.core.planning.live import FormationPlanner
         from groundstation.mission.validate import safety_limits
@@ -856,7 +862,7 @@ class StationModel:
 
     def _api_request_formation(self, req: api.FormationRequest, now: float) -> api.Decision:
         t = self._flying_check("a formation change", now)
-        planner = self.planner if self.live.gamma_live is not None else self._new_planner(now)
+        planner = self._planner(now)
         gammas = {int(k): v for k, v in req.gammas.items()}
         t_cpu = time.perf_counter()
         dec = planner.request(t, gammas, req.blend)
@@ -898,7 +904,7 @@ class StationModel:
     def _apply_now(self, decision_id: int, now: float) -> api.Decision:
         gammas, blend = self._decision_args[decision_id]
         t = self._flying_check("applying a formation", now)
-        planner = self.planner if self.live.gamma_live is not None else self._new_planner(now)
+        planner = self._planner(now)
         t_cpu = time.perf_counter()
         dec = planner.request(t, gammas, blend)
         elapsed = time.perf_counter() - t_cpu
@@ -941,7 +947,7 @@ class StationModel:
             bp, bv, ba = blend.at(ts)
             return p - o + bp, v - ov + bv, a - oa + ba
 
-        planner = self.planner if live.gamma_live is not None else self._new_planner(now)
+        planner = self._planner(now)
         saved = planner.leader_ref
         planner.set_leader(ref=candidate)
         t_cpu = time.perf_counter()
