@@ -75,6 +75,20 @@ def format_loc(loc: tuple, data: object = None) -> str:
 MISSING = object()
 
 
+def describe_value(v: object, number: bool = True) -> str:
+    """How a type error names the value it found: ``the bool true (a bool is not a number)``,
+    ``the string '1.5' (write a number without quotes)`` (hints only when ``number`` is wanted)."""
+    if isinstance(v, bool):
+        return f"the bool {str(v).lower()}" + (" (a bool is not a number)" if number else "")
+    if isinstance(v, str):
+        return f"the string {v[:40]!r}" + (" (write a number without quotes)" if number else "")
+    if v is None:
+        return "null"
+    if isinstance(v, int | float):
+        return f"the {type(v).__name__} {v!r}"
+    return "a list" if isinstance(v, list | tuple) else f"a {type(v).__name__}"
+
+
 def find_key(d: dict, part: object) -> object:
     """The key of ``d`` equal to ``part`` or with the same text (JSON keys are strings)."""
     try:

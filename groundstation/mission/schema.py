@@ -20,19 +20,51 @@ import typing
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    create_model,
+    model_validator,
+)
 
 from groundstation.core.control.gains import CascadeGains, PaperGains
 from groundstation.core.physics.wind import BlowerZone, WindConfig
 from groundstation.core.vehicle import CableParams, DroneParams, PayloadParams, TeamParams
-from groundstation.mission.errors import MissionError, MissionIssue, format_loc
+from groundstation.mission.errors import MissionError, MissionIssue, describe_value, format_loc
 
 SCHEMA_VERSION = 1
 
+# Strict scalars: a number is an int or a float (never a bool, never a string: YAML's ``true`` or
+# ``"1.5"`` is a mistake, not 1.0 or 1.5); an integer is an int; a flag is a bool.
+FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+StrictInt = Annotated[int, Strict()]
+StrictBool = Annotated[bool, Strict()]
+
+
+def _integer(v: Any) -> Any:
+    """An int; never a bool, a float or a string."""
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ValueError(f"expected an integer, got {describe_value(v)}")
+    return v
+
+
+def _integer_key(v: Any) -> Any:
+    """An int, or the decimal text of one (JSON's mapping keys are strings)."""
+    if isinstance(v, str) and v.isascii() and v.isdigit() and len(v) < 20:
+        return int(v)
+    return _integer(v)
+
+
+DroneKey = Annotated[int, BeforeValidator(_integer_key)]
+"""A drone id as a mapping key: YAML's ``2:`` or JSON's ``"2":``."""
+
 Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
 Vec2 = tuple[FiniteFloat, FiniteFloat]
-Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Pos = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
 Positive3 = tuple[Pos, Pos, Pos]
 NonNeg3 = tuple[NonNeg, NonNeg, NonNeg]
 
@@ -67,7 +99,7 @@ class DroneDefaults(_Model):
 class DroneSpec(_Model):
     """One drone: an id (1..n) and optional overrides of :class:`DroneDefaults`."""
 
-    id: int
+    id: StrictInt
     mass: Pos | None = None
     inertia: Positive3 | None = None
     radius: Pos | None = None
@@ -93,11 +125,11 @@ class CableSpec(_Model):
 class TeamSpec(_Model):
     """The drones, the leader, the initial formation and where the leader starts."""
 
-    leader: int = 1
+    leader: StrictInt = 1
     drones: list[DroneSpec] = Field(min_length=1)
     defaults: DroneDefaults = DroneDefaults()
     cable: CableSpec = CableSpec()
-    formation: dict[int, Vec3] = Field(default_factory=dict)
+    formation: dict[DroneKey, Vec3] = Field(default_factory=dict)
     """Initial γ_i for every follower, keyed by drone id (the leader's γ is 0)."""
     start: Vec2 = (0.0, 0.0)
     """Leader's x, y on the floor at t = 0; drone i starts at (start, floor) + γ_i."""
@@ -122,6 +154,10 @@ def _model_from_dataclass(cls: type, name: str, doc: str) -> type[BaseModel]:
         tp = hints[f.name]
         if tp is float:
             tp = FiniteFloat
+        elif tp is bool:
+            tp = StrictBool
+        elif tp is int:
+            tp = StrictInt
         elif typing.get_origin(tp) is tuple:
             tp = tuple[tuple(FiniteFloat for _ in typing.get_args(tp))]  # type: ignore[misc]
         fields[f.name] = (tp, getattr(default, f.name))
@@ -169,14 +205,14 @@ class SafetySpec(_Model):
     """m/s, any drone's reference."""
     max_acceleration: Pos = 3.0
     """m/s², any drone's reference."""
-    max_tilt_deg: Annotated[float, Field(gt=0, lt=90)] = 35.0
+    max_tilt_deg: Annotated[float, Strict(), Field(gt=0, lt=90, allow_inf_nan=False)] = 35.0
     drone_clearance: NonNeg = 0.15
     """Margin between a drone's body (cylinder) and obstacles, ceiling, other drones, m."""
     payload_clearance: NonNeg = 0.10
     """Margin between the payload and obstacles (the floor outside take-off/landing), m."""
     cable_clearance: NonNeg = 0.05
     """Margin between cables and obstacles, m."""
-    thrust_margin: Annotated[float, Field(ge=0, lt=1)] = 0.2
+    thrust_margin: Annotated[float, Strict(), Field(ge=0, lt=1, allow_inf_nan=False)] = 0.2
     """Fraction of f_max kept in reserve: the plan may need at most (1 − margin) f_max."""
     payload_swing: NonNeg = 0.3
     """Extra radius around the static payload position allowed for swing, m."""
@@ -240,7 +276,7 @@ class WindSpec(_Model):
     blowers: list[BlowerSpec] = Field(default_factory=list)
     update_hz: Pos = _W.update_hz
     """Rate at which gusts and blower speeds are updated (and held), Hz."""
-    seed: int = 0
+    seed: StrictInt = 0
     """Seed of the wind's random processes (WindState)."""
 
 
@@ -252,13 +288,13 @@ class MocapSpec(_Model):
     """Yaw noise standard deviation, rad."""
     latency: NonNeg = 0.010
     """s."""
-    dropout: Annotated[float, Field(ge=0, le=1)] = 0.0
+    dropout: Annotated[float, Strict(), Field(ge=0, le=1, allow_inf_nan=False)] = 0.0
     """Probability that a frame is lost."""
 
 
 class SensorsSpec(_Model):
     mocap: MocapSpec = MocapSpec()
-    seed: int = 0
+    seed: StrictInt = 0
 
 
 # --- plan ----------------------------------------------------------------------------------------
@@ -310,9 +346,9 @@ class FormationStep(_Model):
 
     type: Literal["formation"]
     name: str = ""
-    gammas: dict[int, Vec3] = Field(min_length=1)
+    gammas: dict[DroneKey, Vec3] = Field(min_length=1)
     blend: Pos | None = None
-    with_next: bool = False
+    with_next: StrictBool = False
 
 
 class LandStep(_Model):
@@ -343,7 +379,7 @@ class Mission(_Model):
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
-    version: Literal[1]
+    version: Annotated[Literal[1], BeforeValidator(_integer)]
     name: str = ""
     description: str = ""
     team: TeamSpec
