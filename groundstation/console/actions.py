@@ -9,9 +9,10 @@ Three background pieces run beside the callbacks:
 
 - the **stream pumps**, coroutines on the client's own loop feeding the model (status, drones,
   poses, events, decisions);
-- the **preview worker**, a thread that checks the newest revision of the formation edit with
-  ``request_formation(..., apply=False)``, one request in flight, at most every
-  ``preview_interval`` s (intermediate revisions are skipped: latest wins);
+- the **preview worker**, a thread that checks the newest revision of the open edit, the
+  followers' formation with ``request_formation(..., apply=False)`` or the leader's move with
+  ``goto(..., apply=False)``, one request in flight, at most every ``preview_interval`` s
+  (intermediate revisions are skipped: latest wins);
 - the **mission watcher**, a thread that fetches the loaded mission's text when its sha256 changes
   (``Station.mission()``; a file passed with ``--mission`` or uploaded here if that verb is
   missing) and parses the geometry the scene draws.
@@ -31,13 +32,18 @@ from typing import Any, TypeVar
 
 from groundstation.bus.api import ApiError, Decision, TeamState
 from groundstation.client import Station, StationTimeout, TransportError
-from groundstation.console.model import ConsoleModel, Preview, geometry_from_text
+from groundstation.console.model import ConsoleModel, Preview, Vec3, geometry_from_text
 
 T = TypeVar("T")
 
 NEEDS_PREFLIGHT = (TeamState.IDLE, TeamState.PREFLIGHT, TeamState.LANDED)
 PREFLIGHT_WAIT = 45.0
 """s that Start keeps running preflight while it fails."""
+JOGS: dict[str, tuple[int, float]] = {
+    "-x": (0, -1.0), "+x": (0, 1.0), "-y": (1, -1.0), "+y": (1, 1.0), "-z": (2, -1.0),
+    "+z": (2, 1.0),
+}  # fmt: skip
+"""Jog button → (axis, sign)."""
 PREVIEW_INTERVAL = 0.125
 """s, the shortest time between two formation checks sent while dragging (8 a second). The
 station checks on its loop: 12-30 checks a second for 20 s stalled its pose relay long enough
@@ -278,6 +284,10 @@ class ConsoleActions:
         return True
 
     def abort_confirm(self, session: int | None) -> bool:
+        """Second action: the abort is sent (only by the controller, right after the request)."""
+        if not self._allowed(session, "abort"):  # control may have moved since the first action
+            self.model.abort.cancel()
+            return False
         if not self.model.abort.confirm(session or 0, self.clock()):
             self.model.notify(
                 "Abort not sent", "confirm within 10 s of pressing Abort", "warning", session
@@ -293,7 +303,11 @@ class ConsoleActions:
         return True
 
     def estop_confirm(self, session: int | None) -> bool:
-        """Second action: the motors are cut (only right after :meth:`estop_request`)."""
+        """Second action: the motors are cut (only by the controller, right after
+        :meth:`estop_request`)."""
+        if not self._allowed(session, "stop the motors"):  # control may have moved meanwhile
+            self.model.estop.cancel()
+            return False
         if not self.model.estop.confirm(session or 0, self.clock()):
             self.model.notify(
                 "Emergency stop not sent", "confirm within 10 s of pressing it", "warning", session
@@ -370,8 +384,110 @@ class ConsoleActions:
             )
         return dec
 
+    # --- the leader's goto ------------------------------------------------------------------
+
+    def _goto_edited(self, rev: int) -> None:
+        self.edit_times.setdefault(rev, self.clock())
+        self._edit_changed.set()
+
+    def edit_goto(
+        self, session: int | None, target: Iterable[float], *, by_input: bool = False
+    ) -> bool:
+        """Move the leader's target (a gizmo drag or the number input): the team's preview
+        follows. A gizmo drag keeps the target's height unless z is unlocked."""
+        if not self.model.has_control(session):
+            return False
+        keep_z = not by_input and not self.model.unlock_z
+        try:
+            rev = self.model.set_goto(target, by_input=by_input, keep_z=keep_z)
+        except ValueError as e:
+            self.model.notify("Leader move", str(e), "warning", session)
+            return False
+        self._goto_edited(rev)
+        return True
+
+    def jog(self, session: int | None, button: str, step: float) -> bool:
+        """Jog the leader's target by ``step`` m (``button`` one of :data:`JOGS`)."""
+        if not self._allowed(session, "move the leader"):
+            return False
+        axis, sign = JOGS[button]
+        try:
+            rev = self.model.jog(axis, sign * abs(float(step)))
+        except ValueError as e:
+            self.model.notify("Leader move", str(e), "warning", session)
+            return False
+        self._goto_edited(rev)
+        return True
+
+    def set_goto_duration(self, session: int | None, duration: float) -> None:
+        if self.model.has_control(session):
+            self.model.set_goto_duration(duration)
+            self._edit_changed.set()
+
+    def cancel_goto(self, session: int | None) -> None:
+        """Drop the leader's move: its gizmo snaps back to the leader, nothing flew."""
+        if self.model.has_control(session):
+            self.model.cancel_goto()
+
+    def apply_goto(self, session: int | None) -> Decision | None:
+        """Fly the previewed leader move; impossible unless the station accepted this revision.
+
+        The station has no "apply decision" for a goto: the same target and duration go again
+        with ``apply=True`` and the station checks them again before anything flies. A move
+        that no longer passes is refused there, shown as this revision's verdict, not flown."""
+        if not self._allowed(session, "move the leader"):
+            return None
+        snap = self.model.snapshot()
+        g = snap.goto
+        if not snap.can_go() or g is None:
+            self.model.notify(
+                "Nothing to fly", "the leader's move has no accepted preview", "warning", session
+            )
+            return None
+        dec = self._call(
+            session, "leader goto", self.station.goto, g.target, duration=g.duration, apply=True
+        )
+        if dec is None:
+            return None
+        if not dec.applied:
+            self.model.set_preview(Preview(g.rev, dec, kind="goto"))
+            self.model.notify(
+                "Leader move refused",
+                "it no longer passes the station's checks:\n"
+                + "\n".join(f"- {r}" for r in dec.reasons[:8]),
+                "error",
+                session,
+            )
+            return dec
+        self.model.goto_applied(dec)
+        self.model.notify(
+            "Leader moving",
+            f"decision {dec.id}: leader to {_fmt(dec.target)} in {dec.t_end - dec.t_start:.1f} s,"
+            f" payload to {_fmt(dec.payload_pos)}",
+            "success",
+            session,
+        )
+        return dec
+
+    def _check_goto(self, rev: int, target: Vec3, duration: float | None) -> Preview:
+        t0 = self.clock()
+        self.requests += 1
+        try:
+            dec = self.station.goto(target, duration=duration, apply=False)
+            return Preview(rev, dec, t_request=t0, t_answer=self.clock(), kind="goto")
+        except ApiError as e:
+            return Preview(rev, None, e.info.message, tuple(e.reasons), t0, self.clock(), "goto")
+        except (StationTimeout, TimeoutError, TransportError) as e:
+            return Preview(rev, None, f"no answer: {e}", (), t0, self.clock(), "goto")
+
     def check_now(self) -> Preview | None:
-        """One formation check of the newest edit revision (the worker's step; tests call it)."""
+        """One check of the newest revision of the open edit, the formation or the leader's
+        move (the worker's step; tests call it)."""
+        greq = self.model.goto_request()
+        if greq is not None:
+            pv = self._check_goto(*greq)
+            self.model.set_preview(pv)
+            return pv
         req = self.model.edit_request()
         if req is None:
             return None
@@ -426,7 +542,7 @@ class ConsoleActions:
         while not self._stop.is_set():
             self._edit_changed.wait(0.5)
             self._edit_changed.clear()
-            while not self._stop.is_set() and self.model.edit_request() is not None:
+            while not self._stop.is_set() and self.model.pending():
                 wait = last + self.preview_interval - self.clock()
                 if wait > 0:
                     time.sleep(wait)

@@ -10,8 +10,8 @@
     app.close()
 
 Each browser that connects gets its own panel (:class:`~groundstation.console.panels.Panels`
-on ``client.gui``) and slot gizmos (:class:`~groundstation.console.scene.GizmoSet` on
-``client.scene``); the team, the room and the preview are one shared scene. The update loop
+on ``client.gui``) and slot and leader gizmos (:class:`~groundstation.console.scene.GizmoSet`
+on ``client.scene``); the team, the room and the preview are one shared scene. The update loop
 wakes at ``rate`` Hz, or at once when the model signals an urgent change (a drag, a verdict),
 takes a snapshot and assigns handles inside ``server.atomic()``, then flushes.
 """
@@ -134,7 +134,11 @@ class ConsoleApp:
         def moved(drone: int, gamma: tuple[float, float, float], phase: str) -> None:
             self.actions.edit_gamma(session, drone, gamma)
 
-        b = Browser(session, panels, GizmoSet(scene, moved, prefix=prefix), flush, camera)
+        def leader(target: tuple[float, float, float], phase: str) -> None:
+            self.actions.edit_goto(session, target)
+
+        gizmos = GizmoSet(scene, moved, prefix=prefix, on_leader=leader)
+        b = Browser(session, panels, gizmos, flush, camera)
         with self._lock:
             self.browsers[session] = b
         if took:

@@ -5,7 +5,13 @@ Pure apart from a lock: no viser, no client, no clock (every method that needs t
 update loop takes a :meth:`ConsoleModel.snapshot` and redraws only the parts whose revision moved.
 
 Sessions are browser connections (viser client ids). One holds control at a time; the others
-observe (read-only) except for land-all, which every session may press.
+observe (read-only) except for land-all, which every session may press (the package docstring
+says who may do what).
+
+Two kinds of edit preview the same way and never at once: a :class:`FormationEdit` (the
+followers' γ) and a :class:`GotoEdit` (the leader's target, the whole team moving with it).
+Opening one drops the other. Their revisions come from one counter, so a verdict answers
+exactly one revision of one edit (:attr:`Preview.kind` says which).
 """
 
 from __future__ import annotations
@@ -81,6 +87,16 @@ def tracking_error(d: DroneStatus) -> float:
     return float(np.linalg.norm(np.subtract(d.pos, d.ref_pos)))
 
 
+def leader_reference(drones: DroneStates | None, geo: MissionGeometry | None) -> Vec3 | None:
+    """The leader's reference position x_1d (+ the goto offset) from its telemetry."""
+    if drones is None or geo is None:
+        return None
+    for d in drones.drones:
+        if d.id == geo.leader:
+            return _v3(d.ref_pos)
+    return None
+
+
 def norm3(v: Iterable[float]) -> float:
     return float(np.linalg.norm(np.asarray(tuple(v), dtype=float)))
 
@@ -154,9 +170,24 @@ class FormationEdit:
     """Last change came from a number input: the gizmos must be moved to it."""
 
 
+@dataclass
+class GotoEdit:
+    """An operator's move of the leader in progress: where its reference x_1d should go."""
+
+    base: Vec3
+    """The leader's reference when the edit began (cancel leaves the team there)."""
+    target: Vec3
+    duration: float | None = None
+    """s of the move, None: the station's minimum-jerk duration at the mission's limits."""
+    rev: int = 0
+    """Bumped on every change; a preview answers one revision."""
+    moved_by_input: bool = False
+    """Last change came from a number input or a jog: the gizmo must be moved to it."""
+
+
 @dataclass(frozen=True)
 class Preview:
-    """The station's verdict on one revision of the edit."""
+    """The station's verdict on one revision of the edit (formation or goto)."""
 
     rev: int
     decision: Decision | None
@@ -165,6 +196,7 @@ class Preview:
     reasons: tuple[str, ...] = ()
     t_request: float = 0.0
     t_answer: float = 0.0
+    kind: Literal["formation", "goto"] = "formation"
 
 
 @dataclass
@@ -247,14 +279,29 @@ class Snapshot:
     busy: str
     estimate: PayloadEstimate | None
     has_undo: bool = False
+    goto: GotoEdit | None = None
 
     def can_apply(self) -> bool:
-        """An accepted, unapplied verdict on the edit as it stands now."""
+        """An accepted, unapplied verdict on the formation edit as it stands now."""
         p, e = self.preview, self.edit
         return bool(
             e is not None
             and p is not None
+            and p.kind == "formation"
             and p.rev == e.rev
+            and p.decision is not None
+            and p.decision.accepted
+            and not p.decision.applied
+        )
+
+    def can_go(self) -> bool:
+        """An accepted, unapplied verdict on the leader's move as it stands now."""
+        p, g = self.preview, self.goto
+        return bool(
+            g is not None
+            and p is not None
+            and p.kind == "goto"
+            and p.rev == g.rev
             and p.decision is not None
             and p.decision.accepted
             and not p.decision.applied
@@ -262,12 +309,7 @@ class Snapshot:
 
     def leader_ref(self) -> Vec3 | None:
         """The leader's reference position (from its telemetry), None before any."""
-        if self.drones is None or self.geometry is None:
-            return None
-        for d in self.drones.drones:
-            if d.id == self.geometry.leader:
-                return d.ref_pos
-        return None
+        return leader_reference(self.drones, self.geometry)
 
     def flying_gammas(self) -> dict[int, Vec3]:
         """The formation flying now: the station's γ, else the mission's initial one."""
@@ -320,6 +362,7 @@ class ConsoleModel:
         )
         self.preflight: PreflightReport | None = None
         self.edit: FormationEdit | None = None
+        self.goto: GotoEdit | None = None
         self.preview: Preview | None = None
         self._last_rev = 0
         self.controller: int | None = None
@@ -335,6 +378,8 @@ class ConsoleModel:
         self.blend = 4.0
         self.busy = ""
         """What a session is waiting for (shown in the panel), empty when idle."""
+        self.goto_duration: float | None = None
+        """s of a leader move, None: the station's own (minimum jerk at the mission's limits)."""
         self.estop = Confirm()
         self.abort = Confirm()
         self.previous_formation: dict[int, Vec3] | None = None
@@ -421,6 +466,7 @@ class ConsoleModel:
             if info is not None:
                 self.mission_info = info
             self.edit = None
+            self.goto = None
             self.preview = None
             self._bump("mission", "edit", "preview", urgent=True)
 
@@ -464,8 +510,7 @@ class ConsoleModel:
                 self.sessions.remove(session)
             if self.controller == session:
                 self.controller = None
-                self.edit = None
-                self.preview = None
+                self._drop_edits()
                 self._bump("edit", "preview")
             self._bump("control", urgent=True)
 
@@ -478,8 +523,7 @@ class ConsoleModel:
             self.controller = session
             if prev is not None:
                 self._notify("Control taken", f"browser {session} took control", "warning", prev)
-            self.edit = None
-            self.preview = None
+            self._drop_edits()
             self._bump("control", "edit", "preview", urgent=True)
             return prev
 
@@ -487,9 +531,16 @@ class ConsoleModel:
         with self.lock:
             if self.controller == session:
                 self.controller = None
-                self.edit = None
-                self.preview = None
+                self._drop_edits()
                 self._bump("control", "edit", "preview", urgent=True)
+
+    def _drop_edits(self) -> None:
+        """Control changed hands: no edit and no half-confirmed command survive it."""
+        self.edit = None
+        self.goto = None
+        self.preview = None
+        self.estop.cancel()
+        self.abort.cancel()
 
     def has_control(self, session: int | None) -> bool:
         with self.lock:
@@ -499,6 +550,8 @@ class ConsoleModel:
 
     def _begin_edit(self) -> FormationEdit:
         if self.edit is None:
+            if self.goto is not None:  # one edit at a time: a slot drag drops a leader move
+                self.goto = None
             base = self._flying_gammas()
             # revisions go on across edits: an old edit's verdict never answers a new one
             self.edit = FormationEdit(base=dict(base), gammas=dict(base), rev=self._last_rev)
@@ -558,9 +611,10 @@ class ConsoleModel:
             return ed.rev, dict(ed.gammas), self.blend
 
     def set_preview(self, preview: Preview) -> None:
-        """A verdict arrived; kept only if it answers the edit still open."""
+        """A verdict arrived; kept only if it answers the edit (of its kind) still open."""
         with self.lock:
-            if self.edit is None or preview.rev > self.edit.rev:
+            open_ = self.goto if preview.kind == "goto" else self.edit
+            if open_ is None or preview.rev > open_.rev:
                 return
             if self.preview is not None and self.preview.rev > preview.rev:
                 return
@@ -590,6 +644,100 @@ class ConsoleModel:
                     self.edit.rev += 1  # the verdict depends on the blend
                     self._last_rev = self.edit.rev
                     self._bump("edit", urgent=True)
+
+    # --- the leader's goto ------------------------------------------------------------------
+
+    def leader_ref(self) -> Vec3 | None:
+        """The leader's reference position (its telemetry), None before any."""
+        with self.lock:
+            return leader_reference(self.drones, self.geometry)
+
+    def _begin_goto(self) -> GotoEdit:
+        if self.goto is None:
+            base = self.leader_ref()
+            if base is None:
+                raise ValueError("no leader reference yet (no telemetry from the leader)")
+            self.edit = None  # one edit at a time: a leader move drops a slot edit
+            self._last_rev += 1  # a fresh revision: no earlier verdict answers this edit
+            self.goto = GotoEdit(base, base, self.goto_duration, rev=self._last_rev)
+            self._bump("edit", urgent=True)
+        return self.goto
+
+    def set_goto(
+        self, target: Iterable[float], *, by_input: bool = False, keep_z: bool = False
+    ) -> int:
+        """Move the leader's target (m, world); ``keep_z`` holds its height (a gizmo drag with
+        z locked). Returns the edit's revision."""
+        with self.lock:
+            t = tuple(float(x) for x in target)
+            if len(t) != 3 or not all(math.isfinite(x) for x in t):
+                raise ValueError(f"the leader's target must be 3 finite numbers, got {t}")
+            ed = self._begin_goto()
+            new = _v3(round(x, GAMMA_DECIMALS) + 0.0 for x in t)
+            if keep_z:
+                new = (new[0], new[1], ed.target[2])
+            if new == ed.target:
+                return ed.rev
+            return self._goto_moved(ed, new, by_input)
+
+    def jog(self, axis: int, step: float) -> int:
+        """Move the leader's target by ``step`` m along axis 0, 1 or 2 (x, y, z)."""
+        with self.lock:
+            if axis not in (0, 1, 2) or not math.isfinite(step):
+                raise ValueError(f"a jog is an axis 0-2 and a finite step, got {axis}, {step}")
+            ed = self._begin_goto()
+            new = list(ed.target)
+            new[axis] = round(new[axis] + step, GAMMA_DECIMALS) + 0.0
+            return self._goto_moved(ed, _v3(new), True)
+
+    def _goto_moved(self, ed: GotoEdit, target: Vec3, by_input: bool) -> int:
+        ed.target = target
+        ed.rev = self._last_rev = self._last_rev + 1
+        ed.moved_by_input = by_input
+        self._bump("edit", urgent=True)
+        return ed.rev
+
+    def set_goto_duration(self, duration: float | None) -> None:
+        """The leader move's duration (None or ≤ 0: the station's own)."""
+        with self.lock:
+            d = None if duration is None or duration <= 0 else float(duration)
+            if d == self.goto_duration:
+                return
+            self.goto_duration = d
+            if self.goto is not None:
+                self.goto.duration = d
+                self.goto.rev = self._last_rev = self._last_rev + 1  # the verdict depends on it
+                self._bump("edit", urgent=True)
+
+    def goto_request(self) -> tuple[int, Vec3, float | None] | None:
+        """(revision, target, duration) the preview worker should check, None if it has it."""
+        with self.lock:
+            g = self.goto
+            if g is None:
+                return None
+            p = self.preview
+            if p is not None and p.kind == "goto" and p.rev == g.rev:
+                return None
+            return g.rev, g.target, g.duration
+
+    def pending(self) -> bool:
+        """Is there an edit revision the station has not checked yet?"""
+        return self.goto_request() is not None or self.edit_request() is not None
+
+    def cancel_goto(self) -> None:
+        with self.lock:
+            if self.goto is not None:
+                self.goto = None
+                self.preview = None
+                self._bump("edit", "preview", urgent=True)
+
+    def goto_applied(self, decision: Decision) -> None:
+        """The station flies the leader's move: the edit closes, its verdict stays shown."""
+        with self.lock:
+            rev = self.goto.rev if self.goto is not None else self._last_rev
+            self.preview = Preview(rev, decision, kind="goto")
+            self.goto = None
+            self._bump("edit", "preview", urgent=True)
 
     # --- notices ---------------------------------------------------------------------------
 
@@ -641,6 +789,7 @@ class ConsoleModel:
                 busy=self.busy,
                 estimate=self.estimate,
                 has_undo=self.previous_formation is not None,
+                goto=None if self.goto is None else replace(self.goto),
             )
 
 
@@ -693,6 +842,7 @@ __all__ = [
     "Confirm",
     "ConsoleModel",
     "FormationEdit",
+    "GotoEdit",
     "History",
     "LogLine",
     "MissionGeometry",

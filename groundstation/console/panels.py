@@ -21,8 +21,9 @@ import viser
 import viser.uplot
 
 from groundstation.bus.api import TeamState
-from groundstation.console.actions import ConsoleActions
+from groundstation.console.actions import JOGS, ConsoleActions
 from groundstation.console.model import LOOK_COLORS, Snapshot, drone_look, norm3, tracking_error
+from groundstation.console.scene import MOVABLE
 
 Notify = Callable[[str, str, str], None]
 """(title, body, level) → shown to this browser."""
@@ -30,6 +31,8 @@ Notify = Callable[[str, str, str], None]
 LEVEL_COLOR = {"info": "blue", "success": "green", "warning": "yellow", "error": "red"}
 TABLE_PERIOD = 0.5
 PLOT_PERIOD = 2.0
+TARGET_PERIOD = 1.0
+"""s between two updates of the leader-target input while the leader moves with the plan."""
 SERIES_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
                  "#7f7f7f", "#bcbd22", "#17becf"]  # fmt: skip
 STATE_COLOR = {
@@ -183,6 +186,42 @@ class Panels:
             self._on(self.cancel, lambda: a.cancel(s))
             self.undo = g.add_button("Undo last applied", icon=viser.Icon.ARROW_BACK_UP)
             self._on(self.undo, lambda: a.undo(s))
+        with g.add_folder("Leader goto (team paused)"):
+            self.goto_verdict = g.add_html("")
+            self.goto_target = g.add_vector3(
+                "Leader target (m)", (0.0, 0.0, 0.0), step=0.05,
+                hint="where the leader's reference goes; the team follows in formation",
+            )  # fmt: skip
+
+            def target(_: Any) -> None:
+                if self._operator():
+                    a.edit_goto(s, self.goto_target.value, by_input=True)
+
+            self.goto_target.on_update(target)
+            self.jog_step = g.add_number("Jog step (m)", 0.25, min=0.01, max=2.0, step=0.05)
+            self.jog = g.add_button_group("Jog", tuple(JOGS))
+
+            def jogged(_: Any) -> None:
+                if self._operator():
+                    a.jog(s, self.jog.value, float(self.jog_step.value))
+
+            self.jog.on_click(jogged)
+            self.goto_time = g.add_number(
+                "Move time (s, 0: auto)", 0.0, min=0.0, max=600.0, step=0.5,
+                hint="0: a minimum-jerk move at the mission's speed and acceleration limits",
+            )  # fmt: skip
+
+            def goto_time(_: Any) -> None:
+                if self._operator():
+                    a.set_goto_duration(s, float(self.goto_time.value))
+
+            self.goto_time.on_update(goto_time)
+            self.go = g.add_button(
+                "Fly the leader there", color="green", disabled=True, icon=viser.Icon.CHECK
+            )
+            self._on(self.go, lambda: a.apply_goto(s))
+            self.goto_cancel = g.add_button("Cancel move", icon=viser.Icon.X)
+            self._on(self.goto_cancel, lambda: a.cancel_goto(s))
         tabs = g.add_tab_group()
         with tabs.add_tab("Drones", viser.Icon.DRONE):
             self.table = g.add_html("")
@@ -206,7 +245,7 @@ class Panels:
             self.log = g.add_html("")
         self._control_buttons = [
             self.upload, self.start, self.preflight_btn, self.pause, self.resume, self.reset,
-            self.abort, self.estop, self.unlock, self.blend,
+            self.abort, self.estop, self.unlock, self.blend, self.jog_step, self.goto_time,
         ]  # fmt: skip
 
     def _per_drone_plot(self, title: str, ids: tuple[int, ...], order: float) -> Any:
@@ -312,6 +351,7 @@ class Panels:
                     self._gamma_inputs(fol)
             if self._changed(snap, "formation", "edit", "preview", "status", "control", "drones"):
                 self._formation(snap, mine)
+                self._goto(snap, mine)
             if self._revs.get("drones") != snap.revs["drones"] and self._due("table", TABLE_PERIOD):
                 self._revs["drones"] = snap.revs["drones"]
                 self._set("table", self.table, "content", _drones_html(snap))
@@ -368,6 +408,20 @@ class Panels:
         self._set("cancel_dis", self.cancel, "disabled", not (mine and snap.edit is not None))
         self._set("undo_dis", self.undo, "disabled", not (mine and snap.has_undo))
 
+    def _goto(self, snap: Snapshot, mine: bool) -> None:
+        movable = snap.status is not None and snap.status.state in MOVABLE
+        where = snap.goto.target if snap.goto is not None else snap.leader_ref()
+        if where is not None and (
+            snap.goto is not None or movable or self._due("target", TARGET_PERIOD)
+        ):
+            v = tuple(round(float(x), 3) for x in where)
+            if tuple(round(float(x), 3) for x in self.goto_target.value) != v:
+                self.goto_target.value = v
+        self._set("goto_target_dis", self.goto_target, "disabled", not (mine and movable))
+        self._set("goto_verdict", self.goto_verdict, "content", _goto_verdict_html(snap, movable))
+        self._set("go", self.go, "disabled", not (mine and snap.can_go()))
+        self._set("goto_cancel", self.goto_cancel, "disabled", not (mine and snap.goto is not None))
+
     def _plots(self, snap: Snapshot) -> None:
         ids = snap.plot_ids
         if self._cache.get("plot_ids") != ids:
@@ -410,6 +464,8 @@ def _report_html(title: str, lines: tuple[str, ...], level: str) -> str:
 
 def _verdict_html(snap: Snapshot) -> str:
     ed, pv = snap.edit, snap.preview
+    if pv is not None and pv.kind != "formation":
+        pv = None
     if ed is None:
         if pv is not None and pv.decision is not None and pv.decision.applied:
             d = pv.decision
@@ -424,22 +480,62 @@ def _verdict_html(snap: Snapshot) -> str:
         return (f"<div class='gs-verdict gs-refused' style='color:#c62828'><b>cannot check: "
                 f"{_esc(pv.error)}</b><ul>{why}</ul></div>")  # fmt: skip
     d = pv.decision
+    pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m ({d.payload_lift:+.2f})"
+    return _decision_html("gs-verdict", d, f"payload z {pay}")
+
+
+def _decision_html(cls: str, d: Any, first: str) -> str:
+    """A verdict: ACCEPTED or REFUSED, ``first`` line, tensions, separation, thrust, reasons."""
     ok = d.accepted
     color = "#2e7d32" if ok else "#c62828"
     head = "ACCEPTED" if ok else "REFUSED"
     reasons = "".join(f"<li>{_esc(r)}</li>" for r in d.reasons[:6])
     warn = "".join(f"<li>warning: {_esc(w)}</li>" for w in d.warnings[:3])
-    pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m ({d.payload_lift:+.2f})"
     ten = ", ".join(f"{t:.1f}" for t in d.tensions) or "–"
     return (
-        f"<div class='gs-verdict gs-{'accepted' if ok else 'refused'}' "
+        f"<div class='{cls} gs-{'accepted' if ok else 'refused'}' "
         f"style='border-left:6px solid {color};padding-left:6px'>"
         f"<b style='color:{color};font-size:1.15em'>{head}</b> (decision {d.id}, "
         f"checked in {d.elapsed_ms:.0f} ms)<br>"
-        f"payload z {pay}<br>tensions {ten} N<br>"
+        f"{first}<br>tensions {ten} N<br>"
         f"min separation {d.min_separation:.2f} m · peak thrust {100 * d.peak_thrust_fraction:.0f}%"
         f"<ul style='margin:2px 0 0 1em;padding:0'>{reasons}{warn}</ul></div>"
     )
+
+
+def _goto_verdict_html(snap: Snapshot, movable: bool) -> str:
+    g, pv = snap.goto, snap.preview
+    if pv is not None and pv.kind != "goto":
+        pv = None
+    if g is None:
+        if pv is not None and pv.decision is not None and pv.decision.applied:
+            d = pv.decision
+            return (f"<div class='gs-goto gs-moving'><b style='color:#2e7d32'>flying</b>: "
+                    f"decision {d.id}, leader to {_xyz(d.target)} in "
+                    f"{d.t_end - d.t_start:.1f} s</div>")  # fmt: skip
+        hint = (
+            "drag the leader's gizmo or jog to preview a move of the whole team"
+            if movable
+            else "pause the team to move the leader (the station checks a goto while the "
+            "plan holds)"
+        )
+        return f"<div class='gs-goto gs-none' style='color:#666'>{hint}</div>"
+    if pv is None or pv.rev != g.rev:
+        return "<div class='gs-goto gs-pending' style='color:#666'><b>checking…</b></div>"
+    if pv.decision is None:
+        why = "".join(f"<li>{_esc(r)}</li>" for r in pv.reasons[:6])
+        return (f"<div class='gs-goto gs-refused' style='color:#c62828'><b>cannot check: "
+                f"{_esc(pv.error)}</b><ul>{why}</ul></div>")  # fmt: skip
+    d = pv.decision
+    dist = float(np.linalg.norm(np.subtract(g.target, g.base)))
+    pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m"
+    first = (f"leader to {_xyz(g.target)} ({dist:.2f} m in {d.t_end - d.t_start:.1f} s)<br>"
+             f"payload z {pay}")  # fmt: skip
+    return _decision_html("gs-goto", d, first)
+
+
+def _xyz(p: tuple[float, float, float] | None) -> str:
+    return "–" if p is None else "(" + ", ".join(f"{x:.2f}" for x in p) + ")"
 
 
 def _z(p: tuple[float, float, float] | None) -> str:

@@ -1,7 +1,10 @@
 """The 3D scene: the room from the mission, the team at its mocap poses, the formation preview.
 
 :class:`SceneView` draws the shared scene (``server.scene``: every browser sees it) and
-:class:`GizmoSet` the slot gizmos of the browser in control (``client.scene``). Both only assign
+:class:`GizmoSet` the slot gizmos and the leader's goto gizmo of the browser in control
+(``client.scene``). The preview's ghosts show either the followers' edited slots around the
+leader or, for a leader move, the whole team (the formation flying) at the leader's target, an
+arrow from the leader to it. Both only assign
 handle properties from a :class:`~groundstation.console.model.Snapshot`; meshes are sent once
 (one batched node for all drones, one for the ghosts) and only poses, colours and line points
 change afterwards.
@@ -28,6 +31,8 @@ from groundstation.console.model import (
 
 EDITABLE = (TeamState.FLYING, TeamState.PAUSED)
 """Team states in which the station checks formation changes (the gizmos show)."""
+MOVABLE = (TeamState.PAUSED,)
+"""Team states in which the station checks a leader goto (the plan holds)."""
 GREEN = (40, 190, 80)
 RED = (225, 45, 45)
 GREY = (150, 150, 150)
@@ -114,6 +119,10 @@ class SceneView:
         self.ghost_label = scene.add_label(
             "/ghost/payload/label", "", position=(0.0, 0.0, -0.12), visible=False
         )
+        self.goto_arrow = scene.add_arrows(
+            "/formation/goto", np.zeros((1, 2, 3), np.float32), GREY,
+            shaft_radius=0.012, head_radius=0.04, head_length=0.1, visible=False,
+        )  # fmt: skip
 
     def _changed(self, snap: Snapshot, tag: str, *keys: str) -> bool:
         """Did any of ``keys`` change since ``tag`` last looked?"""
@@ -285,20 +294,59 @@ class SceneView:
             self.arrows.points = pts
             self.arrows.colors = np.tile(np.array((90, 90, 220), np.uint8), (len(fol), 1))
             self.arrows.visible = True
-        dec = snap.preview.decision if snap.preview else None
-        stale = snap.edit is not None and (
-            snap.preview is None or snap.preview.rev != snap.edit.rev
-        )
+        if snap.goto is not None:
+            self._goto_preview(snap, lead, geo)
+            return
+        self.goto_arrow.visible = False
         if snap.edit is None:
             self._ghosts_visible(False)
             return
+        pv = snap.preview if snap.preview is not None and snap.preview.kind == "formation" else None
+        dec = pv.decision if pv else None
+        stale = pv is None or pv.rev != snap.edit.rev
         color = GREY if stale else (GREEN if dec is not None and dec.accepted else RED)
         gam = {i: tuple(g) for i, g in dec.gammas.items()} if dec is not None else {}
         gam.update({i: g for i, g in snap.edit.gammas.items()} if stale or dec is None else {})
         gam.setdefault(geo.leader, (0.0, 0.0, 0.0))
         ids = [i for i in geo.ids if i in gam]
         local = np.array([gam[i] for i in ids], np.float32)
-        n = len(ids)
+        self._ghosts(local, color)
+        if dec is not None and not stale and dec.payload_pos is not None:
+            label = f"payload {dec.payload_pos[2]:.2f} m ({dec.payload_lift:+.2f})"
+            self._ghost_payload(local + np.asarray(lead, np.float32), dec, color, label)
+        else:
+            self._ghost_payload(None)
+
+    def _goto_preview(self, snap: Snapshot, lead: Vec3, geo: MissionGeometry) -> None:
+        """The whole team at the leader's target: the formation flying, shifted."""
+        g = snap.goto
+        assert g is not None
+        pv = snap.preview if snap.preview is not None and snap.preview.kind == "goto" else None
+        dec = pv.decision if pv else None
+        stale = pv is None or pv.rev != g.rev
+        color = GREY if stale else (GREEN if dec is not None and dec.accepted else RED)
+        gam = snap.flying_gammas()
+        if dec is not None and not stale:
+            gam = {i: tuple(v) for i, v in dec.gammas.items()}
+        gam = {**gam, geo.leader: (0.0, 0.0, 0.0)}
+        ids = [i for i in geo.ids if i in gam]
+        move = np.subtract(g.target, lead).astype(np.float32)
+        local = np.array([gam[i] for i in ids], np.float32) + move
+        self._ghosts(local, color)
+        self.goto_arrow.points = np.array([[(0.0, 0.0, 0.0), move]], np.float32)
+        self.goto_arrow.colors = np.array([color], np.uint8)
+        self.goto_arrow.visible = bool(np.linalg.norm(move) > 1e-3)
+        if dec is not None and not stale and dec.payload_pos is not None:
+            label = (
+                f"payload {dec.payload_pos[2]:.2f} m · leader moves {np.linalg.norm(move):.2f} m"
+            )
+            self._ghost_payload(local + np.asarray(lead, np.float32), dec, color, label)
+        else:
+            self._ghost_payload(None)
+
+    def _ghosts(self, local: np.ndarray, color: tuple[int, int, int]) -> None:
+        """The ghost drones at ``local`` (n, 3) in the leader's frame, all one colour."""
+        n = len(local)
         if self.ghosts is None or self._ghost_n != n:
             if self.ghosts is not None:
                 self.ghosts.remove()
@@ -312,30 +360,40 @@ class SceneView:
         self.ghosts.batched_positions = local
         self.ghosts.batched_colors = np.tile(np.array(color, np.uint8), (n, 1))
         self.ghosts.visible = True
-        pay = dec.payload_pos if dec is not None else None
-        if pay is not None and not stale:
-            world = local + np.asarray(lead, np.float32)
-            seg = np.stack([world, np.broadcast_to(np.asarray(pay, np.float32), world.shape)], 1)
-            self.ghost_cables.points = seg
-            self.ghost_cables.colors = (
-                tension_colors(np.asarray(dec.tensions[:n], float))
-                if len(dec.tensions) >= n
-                else np.broadcast_to(np.array(color, np.uint8), seg.shape).copy()
-            )
-            self.ghost_cables.visible = True
-            self.ghost_payload.position = pay
-            self.ghost_payload.color = color
-            self.ghost_payload.visible = True
-            self.ghost_label.text = f"payload {pay[2]:.2f} m ({dec.payload_lift:+.2f})"
-            self.ghost_label.visible = True
-        else:
+
+    def _ghost_payload(
+        self,
+        world: np.ndarray | None,
+        dec: Any = None,
+        color: tuple[int, int, int] = GREY,
+        label: str = "",
+    ) -> None:
+        """The predicted payload and its cables from the ghosts at ``world`` (None: hidden)."""
+        pay = None if dec is None else dec.payload_pos
+        if world is None or pay is None:
             self.ghost_cables.visible = False
             self.ghost_payload.visible = False
             self.ghost_label.visible = False
+            return
+        n = len(world)
+        seg = np.stack([world, np.broadcast_to(np.asarray(pay, np.float32), world.shape)], 1)
+        self.ghost_cables.points = seg
+        self.ghost_cables.colors = (
+            tension_colors(np.asarray(dec.tensions[:n], float))
+            if len(dec.tensions) >= n
+            else np.broadcast_to(np.array(color, np.uint8), seg.shape).copy()
+        )
+        self.ghost_cables.visible = True
+        self.ghost_payload.position = pay
+        self.ghost_payload.color = color
+        self.ghost_payload.visible = True
+        self.ghost_label.text = label
+        self.ghost_label.visible = True
 
     def _ghosts_visible(self, on: bool) -> None:
         if self.ghosts is not None:
             self.ghosts.visible = on
+        self.goto_arrow.visible = on
         self.ghost_cables.visible = on
         self.ghost_payload.visible = on
         self.ghost_label.visible = on
@@ -343,6 +401,8 @@ class SceneView:
 
 GizmoCallback = Callable[[int, Vec3, str], None]
 """(follower id, γ in the leader frame, phase "start" / "update" / "end")."""
+LeaderCallback = Callable[[Vec3, str], None]
+"""(the leader's target in the world, phase "start" / "update" / "end")."""
 
 
 class GizmoSet:
@@ -351,17 +411,31 @@ class GizmoSet:
     A gizmo's position is γ_i itself (local to ``/edit``). While a gizmo is dragged the update
     loop leaves it alone; otherwise it follows the edit (number inputs, undo) or, with no edit
     open, the formation flying now (so cancel snaps it back).
+
+    With ``on_leader`` one more gizmo, ``{prefix}_leader`` in the world frame, sits on the
+    leader's reference while the team holds (PAUSED, when the station checks a goto): dragging
+    it moves the leader's target (the team's ghosts follow); it follows a jog or the number
+    input, and snaps back to the leader on cancel.
     """
 
     def __init__(
-        self, scene: Any, on_move: GizmoCallback, scale: float = 0.35, prefix: str = "/edit"
+        self,
+        scene: Any,
+        on_move: GizmoCallback,
+        scale: float = 0.35,
+        prefix: str = "/edit",
+        on_leader: LeaderCallback | None = None,
     ) -> None:
         self.scene = scene
         self.on_move = on_move
+        self.on_leader = on_leader
         self.scale = scale
         self.prefix = prefix
         self.frame = scene.add_frame(prefix, show_axes=False)
         self.gizmos: dict[int, viser.TransformControlsHandle] = {}
+        self.leader: viser.TransformControlsHandle | None = None
+        self._leader_visible: bool | None = None
+        self._leader_shown: tuple[float, ...] | None = None
         self.dragging: set[int] = set()
         self._lock = threading.Lock()
         self._followers: tuple[int, ...] = ()
@@ -369,9 +443,14 @@ class GizmoSet:
         self._shown: dict[int, tuple[float, ...]] = {}
         self.enabled = True
 
+    LEADER = -1
+    """The key of the leader's gizmo in :attr:`dragging`."""
+
     def _make(self, drone: int) -> viser.TransformControlsHandle:
+        leader = drone == self.LEADER
+        name = f"{self.prefix}_leader" if leader else f"{self.prefix}/slot{drone}"
         g = self.scene.add_transform_controls(
-            f"{self.prefix}/slot{drone}", scale=self.scale, disable_rotations=True,
+            name, scale=self.scale * (1.3 if leader else 1.0), disable_rotations=True,
             active_axes=(True, True, False), depth_test=False, line_width=3.0,
         )  # fmt: skip
 
@@ -386,7 +465,11 @@ class GizmoSet:
                     return  # not the operator's drag: an echo of a pose the console set
                 if event.phase == "end":
                     self.dragging.discard(drone)
-            self.on_move(drone, (pos[0], pos[1], pos[2]), event.phase)
+            if leader:
+                if self.on_leader is not None:
+                    self.on_leader((pos[0], pos[1], pos[2]), event.phase)
+            else:
+                self.on_move(drone, (pos[0], pos[1], pos[2]), event.phase)
 
         g.on_update(moved)
         return g
@@ -411,8 +494,10 @@ class GizmoSet:
             self.enabled = visible
         if lead is not None:
             self.frame.position = lead
+        if self.on_leader is not None:
+            self._update_leader(snap, enabled and lead is not None, lead)
         if snap.unlock_z != self._unlock_z:
-            for g in self.gizmos.values():
+            for g in self._all():
                 g.active_axes = (True, True, snap.unlock_z)
             self._unlock_z = snap.unlock_z
         target = snap.edit.gammas if snap.edit else snap.flying_gammas()
@@ -428,7 +513,39 @@ class GizmoSet:
                     g.position = want
                 self._shown[i] = want
 
+    def _all(self) -> list[viser.TransformControlsHandle]:
+        return [*self.gizmos.values(), *([self.leader] if self.leader is not None else [])]
+
+    def _update_leader(self, snap: Snapshot, enabled: bool, lead: Vec3 | None) -> None:
+        """The leader's gizmo: on the goto edit's target, else on the leader's reference."""
+        if self.leader is None and snap.geometry is not None:
+            self.leader = self._make(self.LEADER)
+            self._leader_visible = None
+            self._unlock_z = None
+        if self.leader is None:
+            return
+        movable = snap.status is not None and snap.status.state in MOVABLE
+        visible = bool(enabled and movable)
+        if visible != self._leader_visible:
+            self.leader.visible = visible
+            self._leader_visible = visible
+        if not visible:  # hidden: no pose messages while the team flies
+            self._leader_shown = None
+            return
+        with self._lock:
+            if self.LEADER in self.dragging:
+                return
+        where = snap.goto.target if snap.goto is not None else lead
+        if where is None:
+            return
+        want = tuple(round(float(x), 4) for x in where)
+        if self._leader_shown != want or snap.goto is None:
+            cur = tuple(round(float(x), 4) for x in self.leader.position)
+            if cur != want:
+                self.leader.position = want
+            self._leader_shown = want
+
     def remove(self) -> None:
-        for g in self.gizmos.values():
+        for g in self._all():
             g.remove()
         self.frame.remove()

@@ -324,3 +324,197 @@ def test_a_new_edit_after_an_applied_one_gets_its_verdict() -> None:
     assert new > rev
     m.set_preview(Preview(new, decision(id=2, accepted=False)))
     assert m.preview.rev == new and m.edit_request() is None
+
+
+# --- the leader's goto -----------------------------------------------------------------------
+
+
+def _leader_ref(app: ConsoleApp) -> np.ndarray:
+    lead = app.model.leader_ref()
+    assert lead is not None
+    return np.asarray(lead)
+
+
+def test_goto_and_formation_edits_exclude_each_other() -> None:
+    """One edit at a time, revisions from one counter: a formation verdict never answers a
+    leader move (nor the other way round), and opening one edit drops the other."""
+    from groundstation.bus.api import DroneStates
+    from groundstation.console.model import MissionGeometry, Preview
+    from tests.client import decision
+
+    m = ConsoleModel()
+    m.connect(1)
+    geo = MissionGeometry("m", "", (1, 2), 1, None, 0.0, None, (), (), np.zeros((2, 3)),
+                          {2: (1.0, 0.0, 0.0)}, 0.8, {})  # type: ignore[arg-type]  # fmt: skip
+    m.set_geometry(geo)
+    m.on_drones(
+        DroneStates(
+            t=0.0, drones=[DroneStatus(id=1, link="ok", telemetry_age=0.1, ref_pos=(0.5, 0.0, 1.8))]
+        )
+    )
+    f = m.set_gamma(2, (1.2, 0.0, 0.0))
+    g = m.jog(0, 0.25)
+    assert m.edit is None and m.goto is not None and g > f
+    assert m.goto.base == (0.5, 0.0, 1.8) and m.goto.target == (0.75, 0.0, 1.8)
+    m.set_preview(Preview(f, decision(id=1)))  # the dropped formation edit's verdict: ignored
+    assert m.preview is None and m.goto_request() == (g, (0.75, 0.0, 1.8), None)
+    m.set_preview(Preview(g, decision(id=2), kind="goto"))
+    assert m.snapshot().can_go() and not m.snapshot().can_apply() and not m.pending()
+    assert m.set_goto((0.75, 0.0, 1.8)) == g  # the same target is no new revision
+    m.set_goto_duration(6.0)
+    assert m.goto_request() == (g + 1, (0.75, 0.0, 1.8), 6.0)  # the verdict depends on it
+    assert m.set_goto((1.0, 0.3, 2.5), keep_z=True) == g + 2 and m.goto.target[2] == 1.8
+    m.set_gamma(2, (1.3, 0.0, 0.0))
+    assert m.goto is None and m.edit is not None
+    with pytest.raises(ValueError, match="finite"):
+        m.set_goto((0.0, float("nan"), 1.0))
+
+
+def test_leader_jog_previews_the_team_and_apply_flies_it(
+    console: ConsoleApp, live: LiveStation
+) -> None:
+    """Jog buttons move the leader's target; the station checks the move (goto, apply=False),
+    the whole team's ghosts stand at the target, green; the leader's button flies it (goto
+    again, checked again) and the team's reference moves there, seen through the client."""
+    b = _panels(console)
+    console.draw()
+    leader = b.gizmos.leader
+    assert leader is not None and not leader.visible  # the team is on the ground
+    airborne(live, console)
+    console.draw()
+    p = b.panels
+    lead = _leader_ref(console)
+    assert leader.visible and np.allclose(leader.position, lead, atol=1e-3)
+    assert p.go.disabled and "drag the leader's gizmo" in p.goto_verdict.content
+    p.jog_step.value = 0.2
+    p.jog.value = "+x"
+    p.jog.value = "+x"
+    p.jog.value = "-y"
+    target = lead + np.array((0.4, -0.2, 0.0))
+    assert np.allclose(console.model.goto.target, target, atol=1e-6)
+    console.draw()
+    assert "checking" in p.goto_verdict.content and p.go.disabled
+    assert np.allclose(leader.position, target, atol=1e-3)  # the gizmo follows the jogs
+    pv = console.actions.check_now()
+    assert pv is not None and pv.kind == "goto" and pv.decision is not None
+    assert pv.decision.accepted and not pv.decision.applied, pv
+    assert live.requests("goto") == 1 and live.requests("request_formation") == 0
+    console.draw()
+    sc = console.scene
+    assert "ACCEPTED" in p.goto_verdict.content and not p.go.disabled
+    assert p.apply.disabled  # the formation's Apply does not fly a leader move
+    assert tuple(sc.ghosts.batched_colors[0]) == (40, 190, 80)
+    ghosts = np.asarray(sc.ghosts.batched_positions) + lead  # the ghosts ride on the leader
+    gam = console.model.status.gammas
+    want = np.array([target + np.asarray(gam.get(i, (0.0, 0.0, 0.0))) for i in (1, 2, 3)])
+    assert np.allclose(ghosts, want, atol=1e-3)
+    assert sc.goto_arrow.visible and sc.ghost_payload.visible
+    assert np.allclose(sc.ghost_payload.position, pv.decision.payload_pos, atol=1e-4)
+    assert np.allclose(np.asarray(p.goto_target.value), target, atol=1e-3)
+    click(p.go)
+    assert live.requests("goto") == 2
+    assert console.model.goto is None
+    console.draw()
+    assert "flying" in p.goto_verdict.content and p.go.disabled
+    assert not sc.ghosts.visible
+    body = json.loads([pl for v, pl in live.transport.requests if v == "goto"][-1])
+    assert body["apply"] is True and np.allclose(body["target"], target)
+
+    def arrived() -> bool:
+        ds = console.station.drones()
+        ref = next(d.ref_pos for d in ds.drones if d.id == 1)
+        return bool(np.allclose(ref, target, atol=0.01))
+
+    wait_for(arrived, 30, "the leader's reference at the target")
+    st = console.station.status()
+    assert np.allclose(st.leader_offset, (0.4, -0.2, 0.0), atol=0.01)  # from the plan's x_1d
+    follower = next(d for d in console.station.drones().drones if d.id == 2)
+    assert np.allclose(follower.ref_pos, target + np.asarray(st.gammas[2]), atol=0.01)
+
+
+def test_leader_drag_out_of_the_fence_is_red_and_cannot_fly(
+    console: ConsoleApp, live: LiveStation
+) -> None:
+    """The leader's gizmo dragged through viser's message path: outside the geofence the
+    station refuses, the ghosts are red with the reason, the button sends nothing; cancel
+    snaps the gizmo back onto the leader."""
+    b = _panels(console)
+    airborne(live, console)
+    console.draw()
+    lead = _leader_ref(console)
+    far = (lead[0] + 9.0, lead[1], lead[2] + 0.7)
+    drag(console, "/edit_leader", far)
+    wait_for(lambda: console.model.goto is not None, 5, "the drag's callback")
+    assert console.model.goto.target == (round(far[0], 3), round(lead[1], 3), round(lead[2], 3))
+    pv = console.actions.check_now()
+    assert pv.kind == "goto" and pv.decision is not None and not pv.decision.accepted
+    assert any("geofence" in r for r in pv.decision.reasons), pv.decision.reasons
+    console.draw()
+    p = b.panels
+    assert "REFUSED" in p.goto_verdict.content and "geofence" in p.goto_verdict.content
+    assert p.go.disabled and tuple(console.scene.ghosts.batched_colors[0]) == (225, 45, 45)
+    click(p.go)  # pressed anyway (a stale page): nothing flies
+    assert live.requests("goto") == 1
+    console.draw()
+    assert any("Nothing to fly" in t for t, _, _ in p.shown)
+    click(p.goto_cancel)
+    console.draw()
+    assert console.model.goto is None and not console.scene.ghosts.visible
+    assert np.allclose(b.gizmos.leader.position, lead, atol=1e-3)
+    assert np.allclose(console.station.status().leader_offset, (0.0, 0.0, 0.0))
+
+
+def test_a_leader_move_while_flying_is_refused_by_the_station(
+    console: ConsoleApp, live: LiveStation
+) -> None:
+    """The station checks a goto only while the plan holds: flying, the leader's gizmo is
+    hidden and a typed target shows the station's refusal, not a verdict."""
+    b = _panels(console)
+    airborne(live, console)
+    console.station.start()
+    wait_for(lambda: console.model.status.state is TeamState.FLYING, 10, "FLYING")
+    console.draw()
+    assert not b.gizmos.leader.visible and b.panels.goto_target.disabled
+    assert "pause the team" in b.panels.goto_verdict.content
+    assert console.actions.edit_goto(1, (0.0, 0.0, 1.8), by_input=True)
+    pv = console.actions.check_now()
+    assert pv.decision is None and "pause first" in pv.error
+    console.draw()
+    assert "cannot check" in b.panels.goto_verdict.content and b.panels.go.disabled
+
+
+# --- who may do what ---------------------------------------------------------------------------
+
+
+def test_land_all_is_for_every_browser_the_rest_for_the_controller(
+    console: ConsoleApp, live: LiveStation
+) -> None:
+    """LAND ALL from an observer and with nobody in control; abort, emergency stop, apply and
+    the leader's move only from the browser in control, even called past the disabled buttons,
+    and a first action does not survive control moving to another browser."""
+    ctl = _panels(console, 1)
+    obs = _panels(console, 2)
+    airborne(live, console)
+    console.draw()
+    a = console.actions
+    assert not a.abort_request(2) and not a.abort_confirm(2)
+    assert not a.estop_request(2) and not a.estop_confirm(2)
+    assert a.apply(2) is None and a.apply_goto(2) is None
+    assert not a.jog(2, "+x", 0.2) and not a.edit_goto(2, (0.0, 0.0, 1.8))
+    assert console.model.goto is None
+    for verb in ("abort", "emergency_stop", "apply_formation", "goto"):
+        assert live.requests(verb) == 0, verb
+    click(ctl.panels.estop)  # the controller's first action opens the confirmation ...
+    assert console.model.estop.pending(console.clock())
+    click(obs.panels.take)  # ... the observer takes control ...
+    assert console.model.controller == 2 and not console.model.estop.pending(console.clock())
+    ok, _ = ctl.panels.modal_buttons
+    click(ok)  # ... and the old controller's MOTORS OFF sends nothing
+    assert live.requests("emergency_stop") == 0
+    console.model.release_control(2)
+    assert console.model.controller is None
+    click(obs.panels.land_all)  # nobody in control: LAND ALL still lands
+    assert live.requests("land") == 1
+    wait_for(lambda: live.state() in (TeamState.LANDING, TeamState.LANDED), 10, "landing")
+    console.draw()
+    assert not ctl.panels.land_all.disabled and not obs.panels.land_all.disabled
