@@ -70,10 +70,10 @@ class _Composer(Composer):
 
     def compose_node(self, parent: Node | None, index: Any) -> Node:
         event = self.peek_event()
-        line, col = _where(event)
         b = self.budget
-        b.check_time(line)
         if isinstance(event, AliasEvent):
+            line, col = _where(event)
+            b.check_time(line)
             b.add_alias(line, col)
             if event.anchor in self._open:
                 raise b.refuse(
@@ -87,8 +87,13 @@ class _Composer(Composer):
             b.add_nodes(nodes, line, col)
             return super().compose_node(parent, index)  # PyYAML refuses an undefined alias
         self._depth += 1
-        b.check_depth(self._depth, line, col)
-        b.add_nodes(1, line, col)
+        b.nodes += 1
+        lim = b.limits
+        if b.nodes > lim.max_nodes or self._depth > lim.max_depth or b.nodes & 255 == 1:
+            line, col = _where(event)  # the checks again, now with the position
+            b.check_depth(self._depth, line, col)
+            b.add_nodes(0, line, col)
+            b.check_time(line)
         anchor, first = event.anchor, b.nodes
         if anchor is not None:
             self._open.add(anchor)
