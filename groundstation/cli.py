@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sitl": ("sitl", "run ArduPilot-style simulated vehicles over MAVLink, paced to the clock"),
     "companion": ("companion", "run one drone's companion-computer controller process"),
     "fly": ("fly", "fly a mission once through a running station (upload, preflight, start)"),
+    "log": ("log", "read flight recordings (MCAP): info, export to CSV, check and repair"),
 }
 
 

@@ -28,6 +28,12 @@ def configure(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print metrics as JSON instead of a table")
+    p.add_argument(
+        "--mcap",
+        type=Path,
+        metavar="PATH",
+        help="write the flight log as an MCAP recording (read it with `groundstation log`)",
+    )
 
 
 def _warm_up(mission: object, cfg: object) -> None:
@@ -98,4 +104,14 @@ def run(args: argparse.Namespace) -> int:
         paths = write_plots(result.log, args.out, result.window, title)
         if not args.json:
             print(f"\nwrote {args.out / 'metrics.json'} and {', '.join(p.name for p in paths)}")
+    if args.mcap:
+        from groundstation.recorder import write_flight_log
+
+        meta = {"controller": args.controller, "seed": str(args.seed)}
+        text = args.mission.read_text(encoding="utf-8")
+        n = write_flight_log(
+            args.mcap, result.log, mission_name=args.mission.name, mission_text=text, metadata=meta
+        )
+        if not args.json:
+            print(f"wrote {args.mcap}: {n} messages")
     return 1 if metrics.collisions else 0
