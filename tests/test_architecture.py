@@ -18,6 +18,7 @@ SHELLS = (
     "cli",
     "station",
     "console",
+    "recorder",
 )
 IMPURE = {"time", "socket", "asyncio", "threading", "subprocess", "zenoh", "pymavlink", "viser"}
 
@@ -76,14 +77,16 @@ def _groundstation_imports(folder: str) -> list[tuple[str, str]]:
 @pytest.mark.parametrize(
     ("shell", "allowed"),
     [
-        ("station", {"core", "mission", "bus", "mocap", "station"}),
+        ("station", {"core", "mission", "bus", "mocap", "station", "recorder"}),
         ("client", {"bus", "client"}),
         ("mocap", {"mocap", "bus"}),
         ("companion", {"core", "bus", "companion"}),
+        # the flight recorder takes the station's values duck-typed: it imports no shell
+        ("recorder", {"core", "recorder"}),
     ],
 )
 def test_shells_do_not_reach_into_each_other(shell: str, allowed: set[str]) -> None:
     """The station never imports the companion, SITL or console; the client and console reach the
-    station only through the API contract (bus/api.py)."""
+    station only through the API contract (bus/api.py); the recorder imports no shell."""
     for name, pkg in _groundstation_imports(shell):
         assert pkg in allowed, f"{shell}/{name} imports groundstation.{pkg}"

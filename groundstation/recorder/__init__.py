@@ -55,7 +55,8 @@ Payloads are encoded later on the writer thread: pass values that are not mutate
 (the codec's frozen dataclasses, a fresh pydantic model, tuples).
 """
 
-from groundstation.recorder.flightlog import write_flight_log
+from typing import Any
+
 from groundstation.recorder.paths import recording_path, safe_name
 from groundstation.recorder.reader import (
     NotMcapError,
@@ -67,6 +68,17 @@ from groundstation.recorder.reader import (
 from groundstation.recorder.scene import SceneFrame
 from groundstation.recorder.schemas import Schema, schema_for_topic
 from groundstation.recorder.writer import Recorder, RecorderStats
+
+
+def __getattr__(name: str) -> Any:
+    # write_flight_log needs numpy and the core's frames: loaded when first used, so importing
+    # the recorder stays light (a station's import, a crash test's child)
+    if name == "write_flight_log":
+        from groundstation.recorder.flightlog import write_flight_log
+
+        return write_flight_log
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "NotMcapError",
