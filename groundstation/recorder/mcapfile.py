@@ -134,7 +134,6 @@ class McapWriter:
         else:
             self._t0 = self._t1 = log_time
         self._n += 1
-        self._counts[channel_id] += 1
         if self._size >= self._chunk_size:
             self._end_chunk()
 
@@ -157,12 +156,14 @@ class McapWriter:
         index_start = self._pos
         parts = []
         k = index_start
+        counts = self._counts
         for ch, flat in self._index.items():
-            n = 8 * len(flat)
-            rec = _index_struct(len(flat)).pack(Opcode.MESSAGE_INDEX, 6 + n, ch, n, *flat)
+            m = len(flat)
+            rec = _index_struct(m).pack(Opcode.MESSAGE_INDEX, 6 + 8 * m, ch, 8 * m, *flat)
             offsets[ch] = k
             k += len(rec)
             parts.append(rec)
+            counts[ch] += m >> 1
         self._write(b"".join(parts))
         self._chunk_indexes.append(
             ChunkIndex(

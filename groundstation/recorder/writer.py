@@ -289,19 +289,19 @@ class Recorder:
         n = 0
         try:
             while q:
-                topic, t, enc, value, schema = pop()
-                try:
-                    data = enc(value, t)
-                except Exception as e:
-                    self._bad(topic, e)
-                    continue
-                ch = channels.get(topic)
-                if ch is None:
-                    ch = self._channel(topic, schema)
-                add(ch, t, data, t)
-                n += 1
-                if n % _BATCH == 0:
-                    time.sleep(0)  # let the station's threads have the GIL
+                for _ in range(min(len(q), _BATCH)):
+                    topic, t, enc, value, schema = pop()
+                    try:
+                        data = enc(value, t)
+                    except Exception as e:
+                        self._bad(topic, e)
+                        continue
+                    ch = channels.get(topic)
+                    if ch is None:
+                        ch = self._channel(topic, schema)
+                    add(ch, t, data, t)
+                    n += 1
+                time.sleep(0)  # let the station's threads have the GIL between batches
         except Exception as e:
             self._fail(f"recording {self.path} stopped: {_why(e)}")
             return False
