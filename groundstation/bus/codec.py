@@ -46,6 +46,7 @@ class MsgType(IntEnum):
     EVENT = 5
     COMMAND = 6
     ACK = 7
+    SIM_TIME = 8
 
 
 # --- errors ---------------------------------------------------------------------------------------
@@ -243,7 +244,20 @@ class Ack:
     result: int
 
 
-Body = Pose | Setpoint | Telemetry | Observer | Event | Command | Ack
+@dataclass(frozen=True, slots=True)
+class SimTime:
+    """Lockstep simulation time (``gs/<team>/sim/clock`` and ``…/sim/ack``).
+
+    On the clock (SITL →): ``t_ns`` is the simulation's time now, the flight controllers'
+    time_boot; ``mission_ns`` −1. On the ack (station → SITL): the station has handled every clock
+    tick up to ``t_ns`` (its setpoints for that time are out); ``mission_ns`` is its mission time
+    at ``t_ns`` (so a recorder can put setpoints on the simulation's time axis)."""
+
+    t_ns: int
+    mission_ns: int = -1
+
+
+Body = Pose | Setpoint | Telemetry | Observer | Event | Command | Ack | SimTime
 
 # --- layouts --------------------------------------------------------------------------------------
 
@@ -256,6 +270,7 @@ _BODY: dict[MsgType, struct.Struct] = {
     MsgType.EVENT: struct.Struct("<BBHB"),  # + text
     MsgType.COMMAND: struct.Struct("<B3xfff"),
     MsgType.ACK: struct.Struct("<IBB2x"),
+    MsgType.SIM_TIME: struct.Struct("<qq"),
 }
 _FULL = {t: struct.Struct("<BBBBIq" + s.format[1:]) for t, s in _BODY.items()}
 _TYPE_OF: dict[type, MsgType] = {
@@ -266,6 +281,7 @@ _TYPE_OF: dict[type, MsgType] = {
     Event: MsgType.EVENT,
     Command: MsgType.COMMAND,
     Ack: MsgType.ACK,
+    SimTime: MsgType.SIM_TIME,
 }
 SIZES: dict[MsgType, int] = {t: s.size for t, s in _FULL.items()}
 """Exact frame size per type (EVENT: size with empty text)."""
@@ -310,6 +326,10 @@ def _fields(body: Body) -> tuple:
         return (int(CommandCode(body.code)), *f)
     if isinstance(body, Ack):
         return (int(body.cmd_seq), int(CommandCode(body.code)), int(body.result))
+    if isinstance(body, SimTime):
+        if body.t_ns < 0 or body.mission_ns < -1:
+            raise FieldError(f"sim time: t_ns {body.t_ns} < 0 or mission_ns {body.mission_ns} < -1")
+        return (int(body.t_ns), int(body.mission_ns))
     raise FieldError(f"cannot encode {type(body).__name__}")
 
 
@@ -420,6 +440,10 @@ def decode(data: bytes | bytearray | memoryview, expect: type | None = None) -> 
         except ValueError as exc:
             raise FieldError(f"command: unknown code {v[0]}") from exc
         body = Command(code, v[1], v[2], v[3])
+    elif t is MsgType.SIM_TIME:
+        if v[0] < 0 or v[1] < -1:
+            raise FieldError(f"sim time: t_ns {v[0]} < 0 or mission_ns {v[1]} < -1")
+        body = SimTime(v[0], v[1])
     else:  # ACK
         try:
             code = CommandCode(v[1])

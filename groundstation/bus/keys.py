@@ -11,6 +11,8 @@ system ids, 1..255)::
     gs/<team>/drone/<id>/command     arm, disarm, mode, take-off, land, hold (station → companion)
     gs/<team>/drone/<id>/ack         result of a command (companion → station)
     gs/<team>/payload/<id>/pose      mocap pose of a payload (mocap → station)
+    gs/<team>/sim/clock              lockstep simulation time (SITL → station)
+    gs/<team>/sim/ack                simulation time handled (station → SITL)
 
 Wildcards for subscribers: :func:`team_wildcard` (``gs/<team>/drone/*/<kind>``) and
 :func:`all_teams_wildcard` (``gs/*/drone/*/<kind>``).
@@ -91,6 +93,16 @@ def ack_key(team: str, drone: int) -> str:
 def payload_pose_key(team: str, payload: int = 1) -> str:
     """``gs/<team>/payload/<id>/pose``."""
     return f"{PREFIX}/{_team(team)}/payload/{_id(payload)}/pose"
+
+
+def sim_clock_key(team: str) -> str:
+    """``gs/<team>/sim/clock``: the lockstep SITL's simulation time (codec ``SimTime``)."""
+    return f"{PREFIX}/{_team(team)}/sim/clock"
+
+
+def sim_ack_key(team: str) -> str:
+    """``gs/<team>/sim/ack``: the station has handled the simulation time up to ``t_ns``."""
+    return f"{PREFIX}/{_team(team)}/sim/ack"
 
 
 def team_wildcard(team: str, kind: Kind | str) -> str:

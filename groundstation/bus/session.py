@@ -130,6 +130,15 @@ class AsyncBus:
 
         self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
 
+    def subscribe_thread(self, key_expr: str, fn: Callable[[str, bytes], None]) -> None:
+        """Call ``fn(key, payload)`` on Zenoh's own thread (not the loop: for a path that must
+        not wait for it; bridge to the loop yourself)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            fn(str(sample.key_expr), sample.payload.to_bytes())
+
+        self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
+
     def subscribe(self, key_expr: str, maxsize: int = 1024) -> asyncio.Queue[tuple[str, bytes]]:
         """Samples as ``(key, payload)`` in a bounded queue; on overflow the oldest is dropped."""
         q: asyncio.Queue[tuple[str, bytes]] = asyncio.Queue(maxsize)

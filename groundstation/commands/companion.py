@@ -44,6 +44,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--land-after", type=float, default=5.0, help="s of hold → land")
     parser.add_argument("--ext-nav", choices=("vision", "mocap"), default="vision")
     parser.add_argument("--state-rate", type=float, default=400.0, help="Hz asked of the FC")
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulation (groundstation sitl --lockstep): the flight controller's time_boot is "
+        "the clock of every timer, and the force loop steps once per state, never on a deadline",
+    )
     parser.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -73,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         land_after=args.land_after,
         ext_nav=args.ext_nav,
         state_rate_hz=args.state_rate,
+        lockstep=args.lockstep,
     )
     if args.mission:
         cfg.drone = _drone_from_mission(args.mission, args.id) or cfg.drone

@@ -41,6 +41,13 @@ def configure(p: argparse.ArgumentParser) -> None:
         "--startup-timeout", type=float, default=90.0, help="s to wait for every process to start"
     )
     p.add_argument("--seed", type=int, default=0, help="simulation seed (wind, sensors)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="lockstep simulation time: the SITL advances only when the station and every "
+        "companion have answered (results independent of the machine's load; runs at most in "
+        "real time, slower when the machine is)",
+    )
     p.add_argument("--no-console", action="store_true", help="do not start the browser console")
     p.add_argument(
         "--console-port", type=int, default=8080, help="browser console's port on 127.0.0.1"
@@ -52,7 +59,9 @@ def _exe() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.cli"]
 
 
-def station_argv(mission: Path | str, team: str, hub: str, natnet_port: int) -> list[str]:
+def station_argv(
+    mission: Path | str, team: str, hub: str, natnet_port: int, lockstep: bool = False
+) -> list[str]:
     """``groundstation station`` as the simulated stack runs it (NatNet from the SITL)."""
     return [
         "station",
@@ -65,6 +74,7 @@ def station_argv(mission: Path | str, team: str, hub: str, natnet_port: int) -> 
         f"natnet:{natnet_port}",
         "--mocap-server",
         f"127.0.0.1:{natnet_port - 1}",
+        *(["--lockstep"] if lockstep else []),
     ]
 
 
@@ -96,7 +106,9 @@ def sitl_argv(
     ]
 
 
-def companion_argv(mission: Path | str, team: str, hub: str, drone: int, fc_port: int) -> list[str]:
+def companion_argv(
+    mission: Path | str, team: str, hub: str, drone: int, fc_port: int, lockstep: bool = False
+) -> list[str]:
     fc = f"udpout:127.0.0.1:{fc_port}"
     return [
         "companion",
@@ -110,6 +122,7 @@ def companion_argv(mission: Path | str, team: str, hub: str, drone: int, fc_port
         hub,
         "--team",
         team,
+        *(["--lockstep"] if lockstep else []),
     ]
 
 
@@ -126,13 +139,16 @@ def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
     exe = _exe()
     hub = f"tcp/127.0.0.1:{args.bus_port}"
     m, t = args.mission, args.team
-    procs = [Proc("station", [*exe, *station_argv(m, t, hub, args.natnet_port)])]
+    ls = bool(getattr(args, "lockstep", False))
+    procs = [Proc("station", [*exe, *station_argv(m, t, hub, args.natnet_port, ls)])]
     time.sleep(0.3)
-    sitl = sitl_argv(m, t, hub, args.base_port, args.natnet_port, args.seed)
+    sitl = sitl_argv(
+        m, t, hub, args.base_port, args.natnet_port, args.seed, *(["--lockstep"] if ls else [])
+    )
     procs.append(Proc("sitl", [*exe, *sitl]))
     for k, did in enumerate(ids):
         fc = args.base_port + 1 + 10 * k
-        procs.append(Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc)]))
+        procs.append(Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc, ls)]))
     if not getattr(args, "no_console", True):
         port = getattr(args, "console_port", 8080)
         procs.append(Proc("console", [*exe, *console_argv(m, t, hub, port)]))

@@ -28,7 +28,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port-stride", type=int, default=10, help="port step between vehicles")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
     parser.add_argument(
-        "--speed", type=float, default=1.0, help="simulated seconds per wall second"
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall second (with --lockstep: at most; 'inf' for as fast as "
+        "the stack answers)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="lockstep simulation time: publish the simulated time on gs/<team>/sim/clock and run "
+        "each control period only when every companion flying a vehicle has answered its last "
+        "state and the station has acknowledged the time (its --lockstep); results then do not "
+        "depend on the machine's load",
+    )
+    parser.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="wall seconds a participant may take to answer before it is a fault and left out "
+        "until it answers again (default 0.5)",
     )
     parser.add_argument("--teams", type=int, default=1, help="copies of the mission's team")
     parser.add_argument("--params", default=None, help="firmware_params directory")
@@ -141,11 +161,23 @@ def bus_config(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from groundstation.sitl.build import build_sim
+    from groundstation.sitl.lockstep import DEFAULT_TIMEOUT, Barrier, LockstepBus
     from groundstation.sitl.params import FIRMWARE_DIR
     from groundstation.sitl.runner import LinkConfig, SitlRunner
 
-    if args.speed <= 0:
+    if not args.speed > 0:
         print("--speed must be positive", file=sys.stderr)
+        return 2
+    timeout = DEFAULT_TIMEOUT if args.lockstep_timeout is None else args.lockstep_timeout
+    if not timeout > 0:
+        print("--lockstep-timeout must be positive", file=sys.stderr)
+        return 2
+    if args.lockstep and bus_config(args) is None:
+        print(
+            "--lockstep needs the bus for its clock: drop --no-bus (with --mocap-direct, "
+            "give --bus-connect)",
+            file=sys.stderr,
+        )
         return 2
     sim = build_sim(
         args.mission,
@@ -156,8 +188,13 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     links = LinkConfig(host=args.host, base_port=args.base_port, stride=args.port_stride)
-    runner = SitlRunner(sim, links, speed=args.speed)
+    barrier = Barrier(sim.n) if args.lockstep else None
+    runner = SitlRunner(sim, links, speed=args.speed, barrier=barrier, lockstep_timeout=timeout)
     cfg = bus_config(args)
+    if args.lockstep and cfg is None:
+        cfg = bus_config(
+            argparse.Namespace(**{**vars(args), "bus_connect": None, "debug_truth": 1})
+        )
     publisher = None
     if cfg is not None:
         from groundstation.sitl.publish import MocapPublisher
@@ -172,6 +209,21 @@ def run(args: argparse.Namespace) -> int:
         )
 
     streamer = natnet_streamer(sim, args.mocap, args.mocap_up) if args.mocap else None
+    lockstep = None
+    if barrier is not None and publisher is not None:
+        lockstep = LockstepBus(publisher.session, args.team, runner.ack_threadsafe)
+        runner.publish_clock = lockstep.publish
+
+        def on_fault(who: list[str], t: float) -> None:
+            print(
+                f"lockstep fault at t={t:.3f} s: no answer in {timeout:g} s from "
+                f"{'; '.join(barrier.detail(w) for w in who)}; going on without it until it "
+                "answers",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        runner.on_fault = on_fault
 
     async def main() -> int:
         await runner.open()
@@ -201,11 +253,18 @@ def run(args: argparse.Namespace) -> int:
                 f"({args.mocap_up.upper()}-up): frames to udp:127.0.0.1:{args.mocap}{served}",
                 flush=True,
             )
-        print(f"SITL running ({mode}, speed {args.speed:g}); Ctrl-C stops", flush=True)
+        pace = (
+            f"lockstep on gs/{args.team}/sim/clock, at most {args.speed:g}x"
+            if lockstep
+            else (f"speed {args.speed:g}")
+        )
+        print(f"SITL running ({mode}, {pace}); Ctrl-C stops", flush=True)
         try:
             st = await runner.run(args.duration)
         finally:
             runner.close()
+            if lockstep is not None:
+                lockstep.close()
             if publisher is not None:
                 publisher.close()
             if streamer is not None:
@@ -215,6 +274,13 @@ def run(args: argparse.Namespace) -> int:
             f"CPU {100 * st.cpu_fraction:.0f}% of a core",
             flush=True,
         )
+        if barrier is not None:
+            b = barrier.stats
+            print(
+                f"lockstep: {b.barriers} barriers, {b.waits} waited (total {b.wait_total:.1f} s, "
+                f"max {1e3 * b.wait_max:.1f} ms), faults {dict(b.faults) or 'none'}",
+                flush=True,
+            )
         return 0
 
     try:

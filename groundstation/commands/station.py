@@ -90,6 +90,12 @@ def configure(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="preflight: a missing mocap health is a warning, not a failure",
     )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulation only: take the clock from the lockstep SITL (groundstation sitl "
+        "--lockstep) on gs/<team>/sim/clock and acknowledge every tick",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log every event")
 
 
@@ -131,6 +137,8 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["handover"] = args.handover
     if args.no_mocap_check:
         out["preflight"] = {"mocap_required": False}
+    if args.lockstep:
+        out["lockstep"] = True
     return out
 
 

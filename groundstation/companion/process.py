@@ -26,6 +26,11 @@ Loop timing (event-driven, paced at 400 Hz):
   ATTITUDE missing, a late sample) the step runs anyway on the latest state,
   as a clock-driven loop would, and the following fallback ticks keep absolute deadlines
   t_k = t_0 + k·T (drift-free) until the stream is back.
+- **Lockstep** (``lockstep=True``, with ``groundstation sitl --lockstep``): the companion's clock
+  is its flight controller's time_boot (the latest state's), so setpoint staleness, hold and land
+  timers run on simulated time; the force loop steps exactly once per complete input and never on
+  a deadline (the SITL waits for that step's SET_ATTITUDE_TARGET, which carries the state's
+  time_boot_ms, before it simulates on).
 
 Commands (arm, disarm, mode, take-off, land) are relayed by the companion from the bus to its flight
 controller as COMMAND_LONG, and answered on the bus with the flight controller's COMMAND_ACK.
@@ -146,6 +151,8 @@ class CompanionConfig:
     ArduPilot counts any heartbeat from SYSID_MYGCS as the ground station's, so a companion
     speaking as 255 would mask the flight controller's GCS failsafe."""
     spin: float = 0.0
+    lockstep: bool = False
+    """Simulated time from the flight controller's time_boot, one step per input (docstring)."""
 
 
 @dataclass
@@ -209,9 +216,10 @@ class Companion:
         self.force = ForceLoop(cfg.drone, cfg.gains)
         self.loop_stats = PeriodStats(1.0 / cfg.gains.force_rate_hz)
         self.pose_decimator = Decimator(cfg.pose_rate_hz)
-        self.sp_filter = SequenceFilter(max_age=cfg.stale_after)
-        self.pose_filter = SequenceFilter(max_age=0.3)
-        self.cmd_filter = SequenceFilter(max_age=2.0)
+        ns = self.clock_ns
+        self.sp_filter = SequenceFilter(max_age=cfg.stale_after, clock_ns=ns)
+        self.pose_filter = SequenceFilter(max_age=0.3, clock_ns=ns)
+        self.cmd_filter = SequenceFilter(max_age=2.0, clock_ns=ns)
         self._lock = threading.Lock()
         sysid = cfg.drone_id if cfg.mav_sysid is None else cfg.mav_sysid
         self._mav = mavlink.MAVLink(None, sysid, cfg.mav_compid)
@@ -219,7 +227,7 @@ class Companion:
         self._parser = mavlink.MAVLink(None, sysid, cfg.mav_compid)
         self._parser.robust_parsing = True
         self._sock: socket.socket | None = None
-        self._stampers = {k: c.Stamper(self.id) for k in keys.Kind}
+        self._stampers = {k: c.Stamper(self.id, ns) for k in keys.Kind}
         self.state: FcState | None = None
         self._att: tuple[Any, Any] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._acc: Any = (0.0, 0.0, 0.0)
@@ -253,6 +261,15 @@ class Companion:
         self._loop: asyncio.AbstractEventLoop | None = None
         self.bus: AsyncBus | None = None
         self.sched = None
+
+    def clock(self) -> float:
+        """The companion's time for its timers: monotonic, or in lockstep the flight
+        controller's time_boot of the latest state (s)."""
+        return max(self.fc_time_boot, 0.0) if self.cfg.lockstep else time.monotonic()
+
+    def clock_ns(self) -> int:
+        """The bus stamps' clock: CLOCK_REALTIME, or in lockstep simulated time (ns)."""
+        return round(max(self.fc_time_boot, 0.0) * 1e9) if self.cfg.lockstep else time.time_ns()
 
     # --- outgoing ---------------------------------------------------------------------------
 
@@ -465,7 +482,7 @@ class Companion:
         with self._lock:
             if self.sp_filter.stats.restarts != restarts:  # the station restarted: its mission
                 self.supervisor.new_epoch()  # time begins again
-            self.supervisor.offer(got[1], time.monotonic())  # type: ignore[arg-type]
+            self.supervisor.offer(got[1], self.clock())  # type: ignore[arg-type]
         if self.sp_filter.stats.restarts != restarts:
             self.event(
                 c.EventCode.STATUSTEXT,
@@ -475,9 +492,14 @@ class Companion:
 
     def _on_pose(self, key: str, data: bytes) -> None:
         got = self.pose_filter.feed(data, c.Pose)
-        if got is None or not self.pose_decimator.offer(time.monotonic()):
+        if got is None:
             return
         h, pose = got
+        # lockstep: decimate on the measurement's (simulated) time, so which frames pass does not
+        # depend on when they arrive
+        t = h.stamp_ns * 1e-9 if self.cfg.lockstep else time.monotonic()
+        if not self.pose_decimator.offer(t):
+            return
         assert isinstance(pose, c.Pose)
         p = enu_to_ned(pose.pos)
         eta_ned = euler_enu_to_ned(quat_to_euler(pose.quat))
@@ -555,7 +577,7 @@ class Companion:
             self._stop_control("stop commanded")
         elif code is c.CommandCode.HOLD:
             with self._lock:
-                self.supervisor.hold(time.monotonic())
+                self.supervisor.hold(self.clock())
         self._answer(k, c.Ack(k[1], code, result))
 
     def _repeat(self, rec: _Recorded) -> None:
@@ -662,6 +684,9 @@ class Companion:
         """The real-time thread: flight-controller receive and the force loop, until ``stop``.
 
         Event-driven with the 400 Hz deadline as pacing and fallback (module docstring)."""
+        if self.cfg.lockstep:
+            self._rt_run_lockstep(stop)
+            return
         sock = self._sock
         assert sock is not None
         clock = time.monotonic
@@ -703,11 +728,31 @@ class Companion:
             step(now, now - last)
             last = now
 
+    def _rt_run_lockstep(self, stop: threading.Event) -> None:
+        """Lockstep: one force step per complete input, at once; no deadlines, no fallback."""
+        sock = self._sock
+        assert sock is not None
+        self.sched = RateScheduler(self.cfg.gains.force_rate_hz, time.monotonic())
+        recv, rlist, wait_readable = sock.recv, [sock], select.select
+        last = time.monotonic()
+        while not stop.is_set():
+            wait_readable(rlist, (), (), 0.05)
+            try:
+                data = recv(65536)
+            except OSError:  # nothing there, or ICMP port unreachable: the SITL is down
+                continue
+            now = time.monotonic()
+            if self._on_fc_datagram(data, now):
+                self.counters.steps_event += 1
+                self._control_step(now, now - last)
+                last = now
+
     def _control_step(self, now: float, dt: float) -> None:
-        """400 Hz, on the real-time thread."""
+        """400 Hz, on the real-time thread (``now``: monotonic)."""
         self.loop_stats.add(now)
+        t = self.clock() if self.cfg.lockstep else now
         with self._lock:
-            ref = self.supervisor.reference(now)
+            ref = self.supervisor.reference(t)
             sup = self.supervisor.state
         if sup is not self._sup_state:
             self._sup_state = sup
@@ -757,12 +802,13 @@ class Companion:
 
     def telemetry(self) -> c.Telemetry:
         now = time.monotonic()
+        t = self.clock()
         st = self.state
         z3 = (0.0, 0.0, 0.0)
         with self._lock:
-            ref = self.supervisor.reference(now)
+            ref = self.supervisor.reference(t)
             sup = self.supervisor.state
-            sp_age = self.supervisor.age(now)
+            sp_age = self.supervisor.age(t)
         tgt = self._last_target
         flags = (
             (c.TEL_ARMED if self.armed else 0)

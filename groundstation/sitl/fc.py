@@ -40,6 +40,8 @@ ARMABLE_MODES = {STABILIZE, ALT_HOLD, GUIDED, LOITER, GUIDED_NOGPS}
 
 NAV_TIMEOUT = 0.3
 """s: external navigation older than this is stale (EKF failsafe)."""
+MAX_STAMPED_DELAY = 0.3
+"""s: an older stamped vision sample is refused (the estimator keeps 0.32 s of history)."""
 LAND_DETECT_TIME = 1.0
 FORCE_ARM_MAGIC = 21196.0
 M = mavlink
@@ -181,6 +183,15 @@ def _finite(*vals: float) -> bool:
     return all(math.isfinite(v) for v in vals)
 
 
+def _int_field(x: float, bits: int = 32, signed: bool = True) -> int:
+    """``int(x)`` clamped to a MAVLink integer field (0 for NaN): whatever an absurd external
+    navigation sample or origin did to the estimate, the message can still be packed."""
+    lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+    if math.isnan(x):
+        return 0
+    return hi if x >= hi else lo if x <= lo else int(x)
+
+
 class Battery:
     """A 3S LiPo whose current follows thrust (≈ 8 A per hover-thrust of a 0.8 kg quad)."""
 
@@ -242,6 +253,14 @@ class FlightController:
         self.statustexts: list[str] = []
         """Every STATUSTEXT sent (for tests and logs)."""
         self.on_arm_change: Callable[[FlightController], None] | None = None
+        self.stamped_nav = False
+        """Lockstep simulation: a VISION_POSITION_ESTIMATE's ``usec`` is its measurement's
+        simulated time (the station stamps in simulated time), so it is fused at that time, as
+        ArduPilot fuses offboard samples at their (jitter-corrected) timestamps."""
+        self.vision_meas = -math.inf
+        """Measurement time of the newest vision sample (stamped_nav), s."""
+        self.vision_rx = -math.inf
+        """When the last vision sample was received, s."""
         # guided state
         self._guided_kind = "hold"  # hold, pos, vel, acc, att, takeoff
         self._target_time = now
@@ -281,6 +300,16 @@ class FlightController:
             M.MAVLink_command_ack_message(
                 command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
             ),
+        )
+
+    def attitude_driven(self, now: float, recent: float = 0.5) -> bool:
+        """Flown by an offboard attitude stream right now: armed, GUIDED, the last target a
+        SET_ATTITUDE_TARGET received less than ``recent`` s ago (a companion's force loop)."""
+        return (
+            self.armed
+            and self.mode == GUIDED
+            and self._guided_kind == "att"
+            and now - self._target_time < recent
         )
 
     def _boot_ms(self, now: float) -> int:
@@ -592,13 +621,20 @@ class FlightController:
 
     # external navigation
     def external_nav(
-        self, now: float, pos_enu: np.ndarray, yaw_enu: float | None, vel_enu=None
+        self,
+        now: float,
+        pos_enu: np.ndarray,
+        yaw_enu: float | None,
+        vel_enu=None,
+        delay: float | None = None,
     ) -> None:
-        """Fuse one external navigation sample (used by mocap-direct and the MAVLink handlers)."""
+        """Fuse one external navigation sample (used by mocap-direct and the MAVLink handlers),
+        measured ``delay`` s ago (default ``VISO_DELAY_MS``)."""
         if self.params["VISO_TYPE"] == 0:
             self.counters.unhandled += 1
             return
-        delay = max(float(self.params["VISO_DELAY_MS"]), 0.0) * 1e-3
+        if delay is None:
+            delay = max(float(self.params["VISO_DELAY_MS"]), 0.0) * 1e-3
         self.nav.correct(self.row, now, pos_enu, yaw_enu, vel_enu, delay=delay)
 
     def _on_att_pos_mocap(self, link: int, msg, now: float) -> list[Outgoing]:
@@ -614,7 +650,18 @@ class FlightController:
         if not _finite(msg.x, msg.y, msg.z, msg.yaw):
             self.counters.refused += 1
             return []
-        self.external_nav(now, np.array([msg.y, msg.x, -msg.z]), _wrap(math.pi / 2 - msg.yaw))
+        delay = None
+        if self.stamped_nav:
+            meas = msg.usec * 1e-6
+            delay = now - meas
+            if not 0.0 <= delay <= MAX_STAMPED_DELAY:
+                self.counters.refused += 1
+                return []
+            self.vision_meas = max(self.vision_meas, meas)
+        self.vision_rx = now
+        self.external_nav(
+            now, np.array([msg.y, msg.x, -msg.z]), _wrap(math.pi / 2 - msg.yaw), delay=delay
+        )
         return []
 
     def _on_odometry(self, link: int, msg, now: float) -> list[Outgoing]:
@@ -638,7 +685,11 @@ class FlightController:
         if msg.target_system not in (0, self.sysid):
             self.counters.wrong_target += 1
             return []
-        self.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        lat, lon = msg.latitude * 1e-7, msg.longitude * 1e-7
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):  # ArduPilot's check_latlng
+            self.counters.refused += 1
+            return []
+        self.origin = (lat, lon, msg.altitude * 1e-3)
         return [Outgoing(None, self._gps_origin())]
 
     # guided targets
@@ -759,7 +810,7 @@ class FlightController:
         lat0, lon0, alt0 = self.origin
         lat = lat0 + math.degrees(pos[1] / 6378137.0)
         lon = lon0 + math.degrees(pos[0] / (6378137.0 * math.cos(math.radians(lat0))))
-        return int(lat * 1e7), int(lon * 1e7), int((alt0 + pos[2]) * 1000)
+        return _int_field(lat * 1e7), _int_field(lon * 1e7), _int_field((alt0 + pos[2]) * 1000)
 
     # ------------------------------------------------------------------ telemetry
     def _heartbeat(self, now: float) -> MAVLink_message:
@@ -806,16 +857,16 @@ class FlightController:
     def _s_global_position(self, now: float) -> MAVLink_message:
         p, v = self._pos(), self._vel()
         lat, lon, alt = self._global(p)
-        hdg = int(math.degrees(_wrap(math.pi / 2 - self._yaw())) % 360 * 100)
+        hdg = _int_field(math.degrees(_wrap(math.pi / 2 - self._yaw())) % 360 * 100, 16, False)
         return M.MAVLink_global_position_int_message(
             self._boot_ms(now),
             lat,
             lon,
             alt,
-            int((p[2] - self.home[2]) * 1000),
-            int(v[1] * 100),
-            int(v[0] * 100),
-            int(-v[2] * 100),
+            _int_field((p[2] - self.home[2]) * 1000),
+            _int_field(v[1] * 100, 16),
+            _int_field(v[0] * 100, 16),
+            _int_field(-v[2] * 100, 16),
             hdg,
         )
 

@@ -8,23 +8,35 @@ counted on the vehicle's flight controller.
 
 :class:`SitlRunner` paces :meth:`SitlSim.step` to the monotonic clock (times ``speed``) against
 absolute deadlines, so timing errors do not accumulate; when it falls more than ``max_lag`` behind
-it drops the backlog and counts an overrun.
+it drops the backlog and counts an overrun. With a lockstep barrier
+(:class:`~groundstation.sitl.lockstep.Barrier`) it instead publishes the simulated time after every
+flight-controller tick and runs the next period only when the participants have answered (never
+faster than ``speed``; when they are slower, simulated time runs slower: no period is dropped).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from groundstation.sitl.codec import Decoder, Encoder
 from groundstation.sitl.fc import Outgoing
+from groundstation.sitl.lockstep import DEFAULT_TIMEOUT, Barrier
 from groundstation.sitl.sim import SitlSim
 
 PEER_TIMEOUT = 30.0
 MAX_PEERS = 8
 MAX_BURST = 8
 """Control periods run back to back before the loop yields to I/O."""
+COMPANION_LINK = 1
+MSG_LOCAL_POSITION_NED = 32
+MSG_SET_ATTITUDE_TARGET = 82
+MSG_VISION_POSITION_ESTIMATE = 102
+FED_WITHIN = 1.0
+"""Simulated s: a vehicle that received vision this recently is on external navigation."""
 
 
 @dataclass
@@ -80,6 +92,12 @@ class Endpoint(asyncio.DatagramProtocol):
                 fc.counters.refused += 1
                 continue
             self.runner.dispatch(self.vehicle, out)
+            if self.runner.barrier is not None:
+                mid = msg.get_msgId()
+                if mid == MSG_SET_ATTITUDE_TARGET:
+                    self.runner.got_target(self.vehicle, msg.time_boot_ms)
+                elif mid == MSG_VISION_POSITION_ESTIMATE:
+                    self.runner.got_vision(self.vehicle, fc.vision_meas)
 
     def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable
         pass
@@ -125,6 +143,8 @@ class SitlRunner:
         links: LinkConfig | None = None,
         speed: float = 1.0,
         max_lag: float = 0.25,
+        barrier: Barrier | None = None,
+        lockstep_timeout: float = DEFAULT_TIMEOUT,
     ) -> None:
         self.sim = sim
         self.links = links or LinkConfig()
@@ -133,10 +153,24 @@ class SitlRunner:
         self.endpoints: list[list[Endpoint]] = []
         self.stats = RunStats()
         self._stop = asyncio.Event()
+        self.barrier = barrier
+        self.lockstep_timeout = lockstep_timeout
+        self.publish_clock: Callable[[float], None] | None = None
+        """Lockstep: called with each flight-controller tick's time (the bus clock)."""
+        self.on_fault: Callable[[list[str], float], None] | None = None
+        """Lockstep: called with the participants that timed out, and the simulated time."""
+        self._wake: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        if barrier is not None:
+            for fc in sim.fcs:
+                fc.stamped_nav = True
+            sim.mocap_listeners.append(lambda f: barrier.mocap_frame(f.t, f.valid))
 
     async def open(self) -> None:
         """Bind every endpoint."""
         loop = asyncio.get_running_loop()
+        self._loop = loop
+        self._wake = asyncio.Event()
         for i in range(self.sim.n):
             row = []
             for link in range(len(self.links.offsets)):
@@ -154,8 +188,73 @@ class SitlRunner:
                     ep.transport.close()
         self.endpoints = []
 
+    # --- lockstep ---------------------------------------------------------------------------
+
+    def got_target(self, vehicle: int, tb_ms: int) -> None:
+        """A SET_ATTITUDE_TARGET for ``vehicle`` carried ``tb_ms`` (the loop's thread)."""
+        assert self.barrier is not None
+        self.barrier.got_target(vehicle, tb_ms)
+        if self._wake is not None:
+            self._wake.set()
+
+    def got_vision(self, vehicle: int, t_meas: float) -> None:
+        assert self.barrier is not None
+        self.barrier.got_vision(vehicle, t_meas)
+        if self._wake is not None:
+            self._wake.set()
+
+    def ack_threadsafe(self, t: float) -> None:
+        """The station acknowledged simulated time ``t`` (any thread)."""
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):  # loop closed
+                loop.call_soon_threadsafe(self._got_ack, t)
+
+    def _got_ack(self, t: float) -> None:
+        assert self.barrier is not None
+        self.barrier.got_ack(t)
+        if self._wake is not None:
+            self._wake.set()
+
+    async def _await_barrier(self, t: float) -> None:
+        """Until every participant has answered simulated time ``t``, or the timeout (fault)."""
+        b, sim, wake = self.barrier, self.sim, self._wake
+        assert b is not None and wake is not None
+        b.stats.barriers += 1
+        start = None
+        while True:
+            now_sim = sim.t
+            who = b.waiting(
+                t,
+                [fc.attitude_driven(now_sim) for fc in sim.fcs],
+                [now_sim - fc.vision_rx < FED_WITHIN for fc in sim.fcs],
+            )
+            if not who:
+                break
+            clock = time.monotonic()
+            if start is None:
+                start = clock
+                b.stats.waits += 1
+            left = start + self.lockstep_timeout - clock
+            if left <= 0:
+                b.fault(who)
+                if self.on_fault is not None:
+                    self.on_fault(who, t)
+                break
+            wake.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(wake.wait(), left)
+        if start is not None:
+            waited = time.monotonic() - start
+            b.stats.wait_total += waited
+            b.stats.wait_max = max(b.stats.wait_max, waited)
+
     def dispatch(self, vehicle: int, out: list[Outgoing]) -> None:
         eps = self.endpoints[vehicle] if vehicle < len(self.endpoints) else []
+        if self.barrier is not None:
+            for o in out:
+                if o.link == COMPANION_LINK and o.msg.get_msgId() == MSG_LOCAL_POSITION_NED:
+                    self.barrier.sent_state(vehicle, o.msg.time_boot_ms)
         for o in out:
             if o.link is None:
                 for ep in eps:
@@ -168,6 +267,8 @@ class SitlRunner:
 
     async def run(self, duration: float | None = None) -> RunStats:
         """Run until :meth:`stop` (or for ``duration`` wall seconds)."""
+        if self.barrier is not None:
+            return await self._run_lockstep(duration)
         sim = self.sim
         period_wall = sim.period / self.speed
         t0 = time.monotonic()
@@ -200,5 +301,41 @@ class SitlRunner:
                 now = time.monotonic()
             await asyncio.sleep(max(0.0, due - time.monotonic()))
         st.wall = time.monotonic() - t0
+        st.cpu = time.process_time() - c0
+        return st
+
+    async def _run_lockstep(self, duration: float | None) -> RunStats:
+        """Lockstep: a period, the clock after each flight-controller tick, the barrier; paced to
+        at most ``speed`` (a slower stack slows simulated time; a faster one waits)."""
+        sim = self.sim
+        period_wall = sim.period / self.speed  # 0 for speed = inf: as fast as answered
+        t0 = start = time.monotonic()
+        c0 = time.process_time()
+        k = 0
+        st = self.stats
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if duration is not None and now - start >= duration:
+                break
+            t_tick = sim.t
+            fc_ticks = (sim.ticks + 1) % sim.fc_divider == 0
+            for i, o in sim.step():
+                self.dispatch(i, [o])
+            k += 1
+            st.periods += 1
+            if fc_ticks:
+                if self.publish_clock is not None:
+                    self.publish_clock(t_tick)
+                await self._await_barrier(t_tick)
+            now = time.monotonic()
+            due = t0 + k * period_wall
+            if now - due > self.max_lag:  # behind the pace: re-anchor, never catch up in a burst
+                st.overruns += 1
+                t0 = now - k * period_wall
+            elif due > now:
+                await asyncio.sleep(due - now)
+            elif k % MAX_BURST == 0:
+                await asyncio.sleep(0)  # let the sockets in
+        st.wall = time.monotonic() - start
         st.cpu = time.process_time() - c0
         return st

@@ -113,6 +113,12 @@ class SitlSim:
     def t(self) -> float:
         return float(self.model.t)
 
+    @property
+    def ticks(self) -> int:
+        """Control periods run; the flight controllers tick when it is a multiple of
+        ``fc_divider``."""
+        return self._count
+
     def _baro(self) -> Array:
         """Barometric height: true height, a slow drift and noise (ArduPilot always has a baro)."""
         self._baro_drift += self._rng.normal(0.0, 0.002, self.n)

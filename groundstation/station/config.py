@@ -96,6 +96,8 @@ class StationFile(_M):
     mocap: MocapSpec = Field(default_factory=MocapSpec)
     handover: Pos = 0.5
     preflight: PreflightSpec = Field(default_factory=PreflightSpec)
+    lockstep: bool = False
+    """Simulation only: the clock from the lockstep SITL (``groundstation sitl --lockstep``)."""
 
     def service_config(self) -> ServiceConfig:
         b = self.bus
@@ -123,6 +125,7 @@ class StationFile(_M):
             mocap_map=MocapMap(dict(m.bodies), m.payload),
             mocap_rate_hz=m.rate_hz,
             max_speed=m.max_speed,
+            lockstep=self.lockstep,
         )
 
 

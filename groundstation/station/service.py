@@ -14,6 +14,13 @@ One process beside the mocap system. It
 
 Commands, acks, events and decisions travel reliably (BLOCK, INTERACTIVE_HIGH); setpoints, poses
 and the state streams at DATA priority with DROP (the newest wins). The clock is injected.
+
+**Lockstep** (``ServiceConfig.lockstep``, with ``groundstation sitl --lockstep``): the station's
+clock is the simulation's, ``gs/<team>/sim/clock``. The model is built at the first tick; every
+tick runs the setpoint ticks due up to it (on the 50 Hz grid of simulated time) and is then
+acknowledged on ``gs/<team>/sim/ack`` with the mission time, which the SITL waits for. Bus stamps
+are simulated time (poses: the mocap's measurement time), and poses and setpoints go reliably:
+the SITL waits for them, so a dropped one would stall it, and nothing is stale in lockstep.
 """
 
 from __future__ import annotations
@@ -85,6 +92,8 @@ class ServiceConfig:
     mocap_rate_hz: float = 120.0
     max_speed: float = 5.0
     """m/s: a mocap jump faster than this is an outlier (rejected, counted)."""
+    lockstep: bool = False
+    """Take the clock from the lockstep SITL's ``gs/<team>/sim/clock`` (module docstring)."""
 
 
 @dataclass
@@ -99,6 +108,9 @@ class ServiceStats:
     setpoint_ticks: int = 0
     setpoint_skipped: int = 0
     api_time: deque[float] = field(default_factory=lambda: deque(maxlen=5000))
+    clock_ticks: int = 0
+    clock_backwards: int = 0
+    """Lockstep clock ticks older than the last one (a restarted SITL), ignored."""
 
     def p99(self, xs: deque[float]) -> float:
         return float(np.percentile(np.asarray(xs), 99)) if xs else float("nan")
@@ -137,8 +149,14 @@ class StationService:
         self.cfg = cfg
         self.team = cfg.station.team
         keys.team_wildcard(self.team, keys.Kind.POSE)  # validates the team name
-        self.clock = clock
-        self.wall_ns = wall_ns
+        self.clock = self._sim_clock if cfg.lockstep else clock
+        self.wall_ns = self._sim_ns if cfg.lockstep else wall_ns
+        """The bus stamps' clock: CLOCK_REALTIME, or in lockstep simulated time (ns)."""
+        self._real_wall_ns = wall_ns
+        self._sim_t = 0.0
+        self._next_tick = 0.0
+        self._first_clock: asyncio.Event | None = None
+        self._ack_stamper = c.Stamper(0, wall_ns)
         if isinstance(mission, (str, Path)):
             p = Path(mission)
             mission = accept_mission(p.read_text(encoding="utf-8"), str(p))
@@ -187,7 +205,56 @@ class StationService:
             except c.CodecError as e:
                 log.error("setpoint for drone %d not sent: %s", i, e)
                 continue
-            self.bus.publish(keys.setpoint_key(self.team, i), data)
+            self.bus.publish(keys.setpoint_key(self.team, i), data, reliable=self.cfg.lockstep)
+
+    # --- lockstep clock ---------------------------------------------------------------------------
+
+    def _sim_clock(self) -> float:
+        return self._sim_t
+
+    def _sim_ns(self) -> int:
+        return round(self._sim_t * 1e9)
+
+    def _on_clock_sample(self, key: str, data: bytes) -> None:
+        """Zenoh's thread: a tick of the simulation's clock."""
+        try:
+            _, body = c.decode(data, c.SimTime)
+        except c.CodecError as e:
+            name = type(e).__name__
+            self.stats.malformed[name] = self.stats.malformed.get(name, 0) + 1
+            return
+        assert isinstance(body, c.SimTime)
+        t = body.t_ns * 1e-9
+        if t < self._sim_t:
+            self.stats.clock_backwards += 1
+            return
+        self._sim_t = t  # one float: the mocap thread reads it as its clock
+        self._to_loop(self._on_clock, t)
+
+    def _on_clock(self, t: float) -> None:
+        """The loop: run the setpoint ticks due up to simulated time ``t``, then acknowledge it."""
+        self.stats.clock_ticks += 1
+        if self.model is None:
+            if self._first_clock is not None:
+                self._first_clock.set()
+            return
+        period = 1.0 / SETPOINT_HZ
+        while self._next_tick <= t + 1e-9:
+            self._tick(self._next_tick)
+            self._next_tick += period
+        mission_ns = max(round(self.model.mission_time(t) * 1e9), 0)
+        ack = self._ack_stamper.encode(c.SimTime(round(t * 1e9), mission_ns))
+        self.bus.publish(keys.sim_ack_key(self.team), ack, reliable=True)
+
+    async def _await_first_clock(self) -> None:
+        """Lockstep: subscribe to the simulation's clock and wait for its first tick."""
+        self._first_clock = asyncio.Event()
+        self.bus.subscribe_thread(keys.sim_clock_key(self.team), self._on_clock_sample)
+        log.warning(
+            "lockstep: waiting for the simulation clock on %s", keys.sim_clock_key(self.team)
+        )
+        await self._first_clock.wait()
+        self._next_tick = self._sim_t
 
     # --- bus input ------------------------------------------------------------------------------
 
@@ -315,12 +382,14 @@ class StationService:
                 continue
             if relay and s.valid:
                 st = self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns))
-                age = max(now - s.t_rx, 0.0) + max(s.latency, 0.0)  # measurement time
-                data = c.encode(
-                    c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=wall - int(age * 1e9)
-                )
+                if self.cfg.lockstep:  # the simulated mocap's stamp is the measurement's time
+                    stamp = round(s.t_mocap * 1e9)
+                else:
+                    age = max(now - s.t_rx, 0.0) + max(s.latency, 0.0)  # measurement time
+                    stamp = wall - int(age * 1e9)
+                data = c.encode(c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=stamp)
                 st.seq = (st.seq + 1) & 0xFFFFFFFF
-                self.bus.publish(keys.pose_key(self.team, drone), data)
+                self.bus.publish(keys.pose_key(self.team, drone), data, reliable=self.cfg.lockstep)
                 self.stats.poses_relayed += 1
                 self.stats.pose_latency.append(self.clock() - s.t_rx)
             book.append((drone, s))
@@ -390,8 +459,21 @@ class StationService:
 
     # --- loops ----------------------------------------------------------------------------------
 
+    def _tick(self, now: float) -> None:
+        """One 50 Hz tick: the model's timers and sequences, then the setpoints."""
+        self.model.tick(now)
+        self._publish_setpoints(now)
+        self.stats.setpoint_ticks += 1
+        if self.model.machine.state is not self._last_state:
+            self._last_state = self.model.machine.state
+            self._status_dirty = True
+
     async def _control_loop(self, stop: asyncio.Event) -> None:
-        """Tick and stream setpoints at 50 Hz on absolute deadlines (late ticks skipped)."""
+        """Tick and stream setpoints at 50 Hz on absolute deadlines (late ticks skipped); in
+        lockstep the simulation's clock ticks instead (:meth:`_on_clock`)."""
+        if self.cfg.lockstep:
+            await stop.wait()
+            return
         period = 1.0 / SETPOINT_HZ
         t0 = self.clock()
         k = 0
@@ -399,12 +481,7 @@ class StationService:
         while not stop.is_set():
             now = self.clock()
             st.setpoint_late_max = max(st.setpoint_late_max, now - (t0 + k * period))
-            self.model.tick(now)
-            self._publish_setpoints(now)
-            st.setpoint_ticks += 1
-            if self.model.machine.state is not self._last_state:
-                self._last_state = self.model.machine.state
-                self._status_dirty = True
+            self._tick(now)
             k += 1
             behind = int((self.clock() - t0) / period) - k
             if behind > 0:
@@ -447,13 +524,14 @@ class StationService:
     def open(self) -> None:
         """Join the bus, build the model, declare the API and subscriptions (in the loop)."""
         self._loop = asyncio.get_running_loop()
-        self.bus = AsyncBus.open(self.cfg.bus)
+        if self.bus is None:
+            self.bus = AsyncBus.open(self.cfg.bus)
         self.model = StationModel(
             self.cfg.station,
             _BusOutbox(self),
             self.clock(),
             self._mission,
-            wall=lambda: self.wall_ns() * 1e-9,
+            wall=lambda: self._real_wall_ns() * 1e-9,
         )
         self.api = StationApi(self.model, self.clock)
         self._ids = frozenset(self.model.ids)
@@ -469,6 +547,17 @@ class StationService:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Serve until ``stop`` is set."""
+        if self.cfg.lockstep:
+            self._loop = asyncio.get_running_loop()
+            self.bus = AsyncBus.open(self.cfg.bus)
+            waiting = asyncio.create_task(self._await_first_clock())
+            await asyncio.wait(
+                {waiting, asyncio.create_task(stop.wait())}, return_when=asyncio.FIRST_COMPLETED
+            )
+            if not waiting.done():
+                waiting.cancel()
+                self.bus.close()
+                return
         self.open()
         try:
             await self._start_mocap()

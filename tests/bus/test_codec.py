@@ -34,6 +34,8 @@ SAMPLES = [
     c.Event(6, c.EventCode.FC_LINK_UP),
     c.Command(c.CommandCode.TAKEOFF, 1.8),
     c.Ack(42, c.CommandCode.ARM, 0),
+    c.SimTime(12_345_000_000, 7_000_000_000),
+    c.SimTime(5_000_000),
 ]
 
 
@@ -103,6 +105,12 @@ def test_field_domain_errors():
     cmd[c.HEADER_SIZE] = 200
     with pytest.raises(c.FieldError, match="unknown code"):
         c.decode(bytes(cmd))
+    with pytest.raises(c.FieldError, match="sim time"):
+        c.encode(c.SimTime(-1), src=0, seq=0, stamp_ns=0)
+    st = bytearray(c.encode(c.SimTime(10), src=0, seq=0, stamp_ns=0))
+    struct.pack_into("<q", st, c.HEADER_SIZE + 8, -5)
+    with pytest.raises(c.FieldError, match="mission_ns -5"):
+        c.decode(bytes(st))
     ev = bytearray(c.encode(c.Event(3, c.EventCode.STATUSTEXT, "ab"), src=0, seq=0, stamp_ns=0))
     ev[-1] = 0xFF
     with pytest.raises(c.FieldError, match="UTF-8"):

@@ -3,6 +3,7 @@ companions), as separate processes, plus a passive bus recorder of truth and set
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -26,51 +27,102 @@ class Stack:
     ports: Ports
     natnet: int
     team: str
+    lockstep: bool = False
 
     @property
     def endpoint(self) -> str:
         return self.ports.hub
 
 
-def start_stack(procs: Procs, ports: Ports, mission: Path, team: str, truth_hz: float = 50.0):
+def start_stack(
+    procs: Procs,
+    ports: Ports,
+    mission: Path,
+    team: str,
+    truth_hz: float = 50.0,
+    lockstep: bool = False,
+    sitl_extra: tuple[str, ...] = (),
+):
+    """The stack as ``groundstation sim`` (``--lockstep``) starts it, with the truth topic."""
     natnet = free_base_port(1) + 1  # the SITL serves NatNet commands one port below
     hub = ports.hub
-    procs.start("station", *station_argv(mission, team, hub, natnet))
+    ls = ["--lockstep"] if lockstep else []
+    procs.start("station", *station_argv(mission, team, hub, natnet, lockstep))
     procs.start(
         "sitl",
-        *sitl_argv(mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz)),
-    )
+        *sitl_argv(
+            mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz),
+            *ls, *sitl_extra,
+        ),
+    )  # fmt: skip
     for i in IDS:
         procs.start(
-            f"companion{i}", *companion_argv(mission, team, hub, i, ports.companion_port(i))
+            f"companion{i}",
+            *companion_argv(mission, team, hub, i, ports.companion_port(i), lockstep),
         )
-    return Stack(ports, natnet, team)
+    return Stack(ports, natnet, team, lockstep)
 
 
 @dataclass
 class Recorder:
-    """Truth rows and the station's setpoints, by sender stamp (wall ns)."""
+    """Truth rows and the station's setpoints on one time axis: the senders' wall stamps (ns),
+    or in lockstep simulated time (ns): the truth's, and each setpoint's mission time shifted by
+    the station's (simulated time − mission time) from its lockstep acks."""
 
     truth: list[tuple[int, dict[int, np.ndarray]]] = field(default_factory=list)
     setpoints: dict[int, list[tuple[int, np.ndarray]]] = field(
         default_factory=lambda: defaultdict(list)
     )
     bus: AsyncBus | None = None
+    lockstep: bool = False
+    offset_ns: int | None = None
+    """Lockstep: simulated − mission time of the station (from its first ack)."""
+    _pending: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
 
     def open(self, stack: Stack) -> None:
+        self.lockstep = stack.lockstep
         self.bus = AsyncBus.open(member_config(stack.ports.bus))
         self.bus.subscribe_callback(truth_key(stack.team), self._on_truth)
         self.bus.subscribe_callback(keys.team_wildcard(stack.team, keys.Kind.SETPOINT), self._on_sp)
+        if self.lockstep:
+            self.bus.subscribe_callback(keys.sim_ack_key(stack.team), self._on_ack)
 
     def _on_truth(self, key: str, data: bytes) -> None:
         with contextlib.suppress(ValueError):
             t = decode_truth(data)
-            self.truth.append((t.stamp_ns, {r.drone: np.array(r.pos) for r in t.rows}))
+            at = round(t.t_sim * 1e9) if self.lockstep else t.stamp_ns
+            self.truth.append((at, {r.drone: np.array(r.pos) for r in t.rows}))
+
+    def _on_ack(self, key: str, data: bytes) -> None:
+        with contextlib.suppress(c.CodecError):
+            _, a = c.decode(data, c.SimTime)
+            assert isinstance(a, c.SimTime)
+            if self.offset_ns is None:
+                self.offset_ns = a.t_ns - a.mission_ns
+                for drone, t_ns, p in self._pending:
+                    self.setpoints[drone].append((t_ns + self.offset_ns, p))
+                self._pending.clear()
 
     def _on_sp(self, key: str, data: bytes) -> None:
         with contextlib.suppress(c.CodecError, keys.BusKeyError):
             h, sp = c.decode(data, c.Setpoint)
-            self.setpoints[keys.parse_drone_key(key).drone].append((h.stamp_ns, np.array(sp.pos)))
+            assert isinstance(sp, c.Setpoint)
+            drone = keys.parse_drone_key(key).drone
+            if not self.lockstep:
+                self.setpoints[drone].append((h.stamp_ns, np.array(sp.pos)))
+            elif self.offset_ns is None:
+                self._pending.append((drone, round(sp.t * 1e9), np.array(sp.pos)))
+            else:
+                self.setpoints[drone].append((round(sp.t * 1e9) + self.offset_ns, np.array(sp.pos)))
+
+    async def ready(self, timeout: float = 30.0) -> None:
+        """Until the truth (and in lockstep the station's acks) arrive: subscribed before the
+        flight starts, so that the tracking window is the whole flight."""
+        end = asyncio.get_running_loop().time() + timeout
+        while not self.truth or (self.lockstep and self.offset_ns is None):
+            if asyncio.get_running_loop().time() > end:
+                raise TimeoutError("the recorder heard no truth / station acks")
+            await asyncio.sleep(0.05)
 
     def close(self) -> None:
         if self.bus is not None:

@@ -19,6 +19,8 @@ from tests.e2e.stack import IDS, Recorder, start_stack
 
 MISSION = MISSIONS / "exp1_short.yaml"
 TRACK_BAR = 0.10
+FAST = ("--speed", "inf")
+"""Lockstep as fast as the stack answers (about 3x real time on 2 idle cores)."""
 
 
 async def _preflight(gs, timeout: float = 60.0):
@@ -36,14 +38,15 @@ def _commands_all_acked(st) -> None:
     assert cmd["acked"] == cmd["sent"] > 0, cmd
 
 
-def test_exp1_short_through_the_station(procs, ports):
-    """NatNet in, the station's executor, companions, SITL: the plan flown from start to LANDED,
-    every drone within 10 cm of the station's setpoints, every command acknowledged."""
-    stack = start_stack(procs, ports, MISSION, "st")
+def fly_exp1(procs, ports, team: str, lockstep: bool = False, sitl_extra: tuple[str, ...] = ()):
+    """exp1_short through the station, start to LANDED: (tracking errors by drone, status,
+    drones, summary)."""
+    stack = start_stack(procs, ports, MISSION, team, lockstep=lockstep, sitl_extra=sitl_extra)
     rec = Recorder()
 
     async def main():
         rec.open(stack)
+        await rec.ready()
         async with connect(stack.endpoint, stack.team, timeout=10.0) as gs:
             rep = await _preflight(gs)
             assert rep.ok, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()]
@@ -62,12 +65,28 @@ def test_exp1_short_through_the_station(procs, ports):
         for i, e in err.items()
     }
     print(summary, st.commands)
+    return err, st, drones, summary, rec
+
+
+def _check_flight(procs, err, st, drones, summary, rec) -> None:
     for i in IDS:
         assert err[i].size > 500, (i, err[i].size, procs.report())
         assert err[i].max() < TRACK_BAR, (i, summary, procs.report())
         assert rec.truth_pos(i)[2] < 0.15
     _commands_all_acked(st)
     assert all(not d.armed for d in drones.drones)
+
+
+def test_exp1_short_through_the_station(procs, ports):
+    """NatNet in, the station's executor, companions, SITL, in lockstep simulation time as fast
+    as the stack answers: the plan flown from start to LANDED, every drone within 10 cm of the
+    station's setpoints, every command acknowledged."""
+    _check_flight(procs, *fly_exp1(procs, ports, "st", lockstep=True, sitl_extra=FAST))
+
+
+def test_exp1_short_in_real_time(procs, ports):
+    """The same flight paced to the wall clock, as ``make demo`` runs it."""
+    _check_flight(procs, *fly_exp1(procs, ports, "rt"))
 
 
 def test_example_script_widens_then_refuses_a_side_swap(procs, ports, tmp_path):
@@ -122,6 +141,41 @@ def cpu_hogs():
         for h in hogs:
             h.kill()
             h.wait(5)
+
+
+def _figures(err) -> dict[int, tuple[float, float]]:
+    return {i: (float(e.max()), float(np.sqrt(np.mean(e**2)))) for i, e in err.items()}
+
+
+def test_lockstep_figures_do_not_depend_on_load(procs, ports, tmp_path):
+    """Lockstep exp1 on an idle machine, then with two busy processes per core beside it: the
+    same tracking figures within noise (max within 5 mm, RMS within 1.5 mm), every command
+    acknowledged, and no lockstep fault (every participant answered every period)."""
+    idle = fly_exp1(procs, ports, "li", lockstep=True, sitl_extra=FAST)
+    _check_flight(procs, *idle)
+    procs.procs[1].stop()  # the SITL first
+    procs.stop_all()
+    n = 2 * (os.cpu_count() or 2)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        loaded = fly_exp1(procs, ports, "lo", lockstep=True, sitl_extra=FAST)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(5)
+    _check_flight(procs, *loaded)
+    a, b = _figures(idle[0]), _figures(loaded[0])
+    print("idle", a, "loaded", b)
+    for i in IDS:
+        assert abs(a[i][0] - b[i][0]) < 0.005, (i, a, b)
+        assert abs(a[i][1] - b[i][1]) < 0.0015, (i, a, b)
+    sitl = [p for p in procs.procs if p.name == "sitl"]
+    sitl[-1].stop()  # first: the others' ends are no lockstep faults
+    procs.stop_all()
+    for p in sitl:
+        text = p.log.read_text(errors="replace")
+        assert "lockstep fault" not in text, text[-2000:]
+        assert "lockstep:" in text, text[-2000:]  # the SITL's closing figures were printed
 
 
 def test_no_command_lost_while_every_core_is_busy(procs, ports, cpu_hogs):
