@@ -5,11 +5,18 @@ station's streams for 30 hovering drones: poses at 30 Hz, drones at 10 Hz, statu
 ``groundstation console`` runs as its own process against it; two headless Chromium pages
 (Debian's chromium, SwiftShader WebGL) connect, each through a loopback relay that counts the
 bytes the console sends it (viser's websocket lives in a web worker, out of Playwright's sight).
-The first holds control and drags follower 2's gizmo with the mouse for the whole window; the
+The first holds control and drags follower 2's gizmo for the whole window: with the real
+mouse (default; under SwiftShader a mouse move waits for a frame, about one a second), or with
+``--drag-hz HZ`` by the page's own script sending the gizmo's drag messages on the page's
+websocket at HZ, as a browser with a GPU does while dragging (viser's client sends at most 20 a
+second), which exercises the console's check throttle (``--preview-hz``, 8 a second). The
 console's ``--stats`` file gives drag → verdict latencies, measured from the gizmo callback to
-the verdict's GUI update flushed to the browsers. Not pass/fail.
+the verdict's GUI update flushed to the browsers. The observer's page reports how many distinct
+drone positions it held per second, its animation frames per second and its WebGL renderer
+(headless Chromium here renders in software: the frame rate is the renderer's, not the
+console's). Not pass/fail.
 
-    .venv/bin/python bench/bench_console.py [--seconds 20] [--drones 30]
+    .venv/bin/python bench/bench_console.py [--seconds 20] [--drones 30] [--drag-hz 20]
 """
 
 from __future__ import annotations
@@ -212,6 +219,28 @@ class ByteCounter:
                 b.shutdown(socket.SHUT_WR)
 
 
+SCRIPTED_DRAG = """async ([name, owner, hz, seconds]) => {
+    const send = window.__viserMutable.sendMessage;
+    const g = window.__viserSceneTree.getState()[name];
+    const p0 = g && g.message.props.position ? Object.values(g.message.props.position)
+                                             : [1.0, 0.6, 0.0];
+    send({type: 'TransformControlsDragStartMessage', name, owner});
+    const t0 = performance.now();
+    let k = 0;
+    while (performance.now() - t0 < seconds * 1e3) {
+        const f = 0.5 + 0.5 * Math.sin(0.35 * k);
+        send({type: 'TransformControlsUpdateMessage', name, owner, wxyz: [1, 0, 0, 0],
+              position: [1.0 + 0.3 * f, 0.6 + 0.3 * f, p0[2]]});
+        k++;
+        const next = t0 + k * 1e3 / hz;
+        await new Promise(r => setTimeout(r, Math.max(0, next - performance.now())));
+    }
+    send({type: 'TransformControlsDragEndMessage', name, owner});
+    return k;
+}"""
+"""The page's script drags a gizmo: the messages a dragging browser sends, at ``hz``."""
+
+
 def cpu_seconds(pid: int) -> float:
     f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
@@ -221,6 +250,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--drones", type=int, default=30)
     p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument(
+        "--drag-hz",
+        type=float,
+        default=0.0,
+        help="drag by script at this many gizmo updates a second (0: the real mouse)",
+    )
     args = p.parse_args(argv)
     if (why := br.missing()) is not None:
         print(f"cannot run: {why}")
@@ -236,10 +271,24 @@ def main(argv: list[str] | None = None) -> int:
     stats = tmp / "stats.json"
     exe = str(Path(sys.executable).parent / "groundstation")
     con = subprocess.Popen(
-        [exe, "console", "--endpoint", f"tcp/127.0.0.1:{bus}", "--team", TEAM, "--port",
-         str(web), "--mission", str(tmp / "bench.yaml"), "--stats", str(stats)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, cwd=ROOT,
-    )  # fmt: skip
+        [
+            exe,
+            "console",
+            "--endpoint",
+            f"tcp/127.0.0.1:{bus}",
+            "--team",
+            TEAM,
+            "--port",
+            str(web),
+            "--mission",
+            str(tmp / "bench.yaml"),
+            "--stats",
+            str(stats),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
+    )
     rows: dict[str, str] = {}
     try:
         br.wait_port(web, 60)
@@ -262,11 +311,28 @@ def main(argv: list[str] | None = None) -> int:
                      await new Promise(r => setTimeout(r, 5)); }
                    return seen.size / 3; }"""
             )
+            renderer = p2.evaluate(
+                """() => { const c = document.createElement('canvas');
+                   const gl = c.getContext('webgl2') || c.getContext('webgl');
+                   if (!gl) return 'no WebGL';
+                   const x = gl.getExtension('WEBGL_debug_renderer_info');
+                   return x ? gl.getParameter(x.UNMASKED_RENDERER_WEBGL)
+                            : gl.getParameter(gl.RENDERER); }"""
+            )
+            fps = p2.evaluate(
+                """() => new Promise(done => { let n = 0; const t0 = performance.now();
+                   const f = () => { n++; if (performance.now() - t0 < 3000)
+                     requestAnimationFrame(f); else done(n / ((performance.now() - t0) / 1e3)); };
+                   requestAnimationFrame(f); })"""
+            )
             b0 = [px.down for px in proxies]
             cpu0, w0 = cpu_seconds(con.pid), time.monotonic()
             pts = p1.evaluate(br._PROJECT, ["/edit/slot2", [1.2, 0.9, 0.0]])
             k = 0
-            if pts is not None:  # the real mouse, back and forth on the xy handle
+            if args.drag_hz > 0:
+                owner = (br.node_props(p1, "/edit/slot2") or {}).get("__owner") or ""
+                k = p1.evaluate(SCRIPTED_DRAG, ["/edit/slot2", owner, args.drag_hz, args.seconds])
+            elif pts is not None:  # the real mouse, back and forth on the xy handle
                 (x0, y0), (x1, y1) = pts["from"], pts["to"]
                 p1.mouse.move(x0, y0)
                 p1.mouse.down()
@@ -283,19 +349,24 @@ def main(argv: list[str] | None = None) -> int:
         con.wait(10)
         st = json.loads(stats.read_text())
         lat, rd = st["drag_to_verdict_ms"], st["redraw_ms"]
+        how = f"script at {args.drag_hz:g} Hz" if args.drag_hz > 0 else "the real mouse"
         rows = {
             "drones / scene rate": f"{args.drones} / 30 Hz (poses), 10 Hz drones, 5 Hz status",
             "console CPU (one core = 100 %)": f"{100 * cpu:.1f} %",
             "bytes/s to browser 1 (control, dragging)": f"{rates[0] / 1e3:.1f} kB/s",
             "bytes/s to browser 2 (observer)": f"{rates[1] / 1e3:.1f} kB/s",
-            "mouse moves while dragging": f"{k}; formation checks sent {st['formation_checks']}",
+            "gizmo updates while dragging": (
+                f"{k} ({how}); formation checks sent {st['formation_checks']}"
+            ),
             "drag → verdict (n, p50, p99, max)": (
                 f"{lat['n']}, {lat['p50']:.1f} ms, {lat['p99']:.1f} ms, {lat['max']:.1f} ms"
                 if lat["n"]
                 else "no samples"
             ),
             "redraw (p50, p99)": f"{rd['p50']:.2f} ms, {rd['p99']:.2f} ms",
-            "page: distinct drone positions /s": f"{pages_rate:.1f} (SwiftShader, headless)",
+            "page: distinct drone positions /s": f"{pages_rate:.1f}",
+            "page: animation frames /s": f"{fps:.1f}",
+            "page: WebGL renderer": str(renderer),
             "load average (1 min)": f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores",
         }
     finally:
