@@ -122,7 +122,7 @@ def summary(write: Callable[[str], None]) -> None:
             f"{t.name}: {t.inputs} inputs in {t.seconds:.1f} s (slowest {t.slowest * 1e3:.0f} ms)"
             f"{extra}"
         )
-        for k, n in sorted(t.outcomes.items(), key=lambda kv: (-kv[1], kv[0]))[:12]:
+        for k, n in sorted(t.outcomes.items(), key=lambda kv: (-kv[1], kv[0]))[:24]:
             write(f"    {n:6d}  {k}")
-        if len(t.outcomes) > 12:
-            write(f"    ... {len(t.outcomes) - 12} more reasons")
+        if len(t.outcomes) > 24:
+            write(f"    ... {len(t.outcomes) - 24} more reasons")
