@@ -2,8 +2,9 @@
 
 Two producer threads call the :class:`~groundstation.recorder.Recorder` as the station would:
 
-- **mocap**: ``--pose-hz`` frames on absolute deadlines; per frame and drone ``pose_in`` and
-  ``pose_out`` (the station's mocap thread);
+- **mocap**: ``--pose-hz`` frames on absolute deadlines; per frame and drone one
+  ``pose_relayed`` call, i.e. a ``pose_in`` and a ``pose_out`` message (the station's mocap
+  thread);
 - **loop**: 50 Hz ticks; per tick and drone a ``setpoint`` (the station's control loop), a
   ``telemetry`` and an ``observer`` message (the bus callbacks), all with the bus codec's
   dataclasses; a ``scene`` every fifth tick (10 Hz).
@@ -105,12 +106,11 @@ def run(drones: int, seconds: float, pose_hz: float, record: bool, folder: Path)
 
     def mocap(k: int) -> int:
         if rec is None:
-            return 2 * drones
+            return drones
         wall = time.time_ns()
         for i, pos in zip(ids, poses[k % _POOL], strict=True):
-            rec.pose_in(i, wall, pos, quat)
-            rec.pose_out(i, wall, pos, quat, wall - 4_000_000, k)
-        return 2 * drones
+            rec.pose_relayed(i, wall, pos, quat, wall - 4_000_000, k)
+        return drones
 
     def loop(k: int) -> int:
         if rec is None:
@@ -163,6 +163,56 @@ def run(drones: int, seconds: float, pose_hz: float, record: bool, folder: Path)
     return out
 
 
+def _best(fn, n: int = 20_000, reps: int = 5) -> float:
+    """Best of ``reps`` timings of ``fn()`` n times, µs a call (thread CPU time)."""
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.thread_time()
+        for _ in range(n):
+            fn()
+        best = min(best, time.thread_time() - t0)
+    return best / n * 1e6
+
+
+def costs() -> dict[str, float]:
+    """Load-independent costs of the pieces, µs a message (this process, best of 5)."""
+    import io
+
+    from groundstation.recorder import encode
+    from groundstation.recorder.mcapfile import McapWriter
+
+    wall = time.time_ns()
+    pose = ((1.0, 0.5, 1.5001), (0.999, 0.01, 0.02, 0.03))
+    tel, sp = _telemetry(3, 7), _setpoint(3, 7)
+    ob = c.Observer((0.1, 0.2, -9.3), (0.01, 0.02, 0.0), 12.0)
+    w = McapWriter(io.BytesIO())
+    w.start()
+    sid = w.register_schema("x", "jsonschema", b"{}")
+    chs = [w.register_channel(f"/d/{i}", "json", sid) for i in range(190)]
+    data = encode.pose(pose, wall)
+    k = iter(range(10**9))
+    rec = Recorder(io.BytesIO(), queue_max=10**7, flush_s=1000, poll_s=1000)
+    out = {
+        "encode pose_in": _best(lambda: encode.pose(pose, wall)),
+        "encode pose_out": _best(lambda: encode.pose_out((*pose, wall, 5), wall)),
+        "encode pose_in + pose_out (pose_relayed)": _best(
+            lambda: encode.pose_pair(("/d/3/pose_out", *pose, wall, 5), wall)
+        ),
+        "encode setpoint": _best(lambda: encode.setpoint(sp, wall)),
+        "encode telemetry": _best(lambda: encode.telemetry(tel, wall)),
+        "encode observer": _best(lambda: encode.observer(ob, wall)),
+        "McapWriter.add_message, 190 channels, 64 kB LZ4 chunks": _best(
+            lambda: w.add_message(chs[next(k) % 190], wall, data, wall)
+        ),
+        "Recorder.pose_relayed (the caller's side)": _best(
+            lambda: rec.pose_relayed(3, wall, *pose, wall, 5)
+        ),
+    }
+    rec._q.clear()  # the 100 000 queued poses are not written (they would load the main run)
+    rec.close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--drones", type=int, default=30)
@@ -171,6 +221,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     probe = speed_probe()
+    parts = costs()
     with tempfile.TemporaryDirectory() as d:
         base = run(a.drones, a.seconds, a.pose_hz, False, Path(d))
         got = run(a.drones, a.seconds, a.pose_hz, True, Path(d))
@@ -181,6 +232,7 @@ def main() -> None:
         "cpus": os.cpu_count(),
         "loadavg": os.getloadavg()[0],
         "baseline": base,
+        "costs_us": parts,
         **got,
     }
     print(
@@ -195,6 +247,8 @@ def main() -> None:
         f" {base['mocap_late_p99_ms']:.2f}); close {got['close_s'] * 1e3:.0f} ms;"
         f" probe {probe:.2f} ms, load {res['loadavg']:.1f}"
     )
+    for what, us in parts.items():
+        print(f"  {what}: {us:.2f} µs")
     if a.json:
         a.json.write_text(json.dumps(res, indent=2) + "\n")
 

@@ -27,10 +27,10 @@ while nothing is recorded, so every call is guarded by ``if rec:``; ``wall = sel
     await asyncio.to_thread(rec.close)            # returns RecorderStats (written, dropped, ...)
     # _recorder_failed(why): self.model.emit(3, "recorder", why, self.clock())  -> an event
 
-    # _on_samples (mocap thread), per sample of a drone, before the health check:
+    # _on_samples (mocap thread), per drone sample: after the relay's publish (stamp_ns and seq
+    # as encoded), both topics in one call; a sample not relayed (rejected, invalid) as pose_in:
+    rec.pose_relayed(drone, wall, s.pos, s.quat, stamp_ns, seq)
     rec.pose_in(drone, wall, s.pos, s.quat)
-    #   after the relay's publish (stamp and seq as encoded):
-    rec.pose_out(drone, wall, s.pos, s.quat, stamp_ns, seq)
     #   the payload body:
     rec.payload_pose(wall, s.pos)
     # _publish_setpoints, after each publish (one wall for the tick):

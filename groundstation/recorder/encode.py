@@ -18,8 +18,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-Encoder = Callable[[Any, int], bytes]
-"""encoder(value, log_time_ns) -> message bytes."""
+Encoder = Callable[[Any, int], Any]
+"""encoder(value, log_time_ns) -> the message's bytes, or a list of (topic, log_time_ns, bytes)
+for several messages from one value (topic "" is the item's own)."""
 
 _G = "%.9g"
 _TS = '"timestamp":{"sec":%d,"nsec":%d}'
@@ -85,6 +86,24 @@ def pose_out(value: tuple, t_ns: int) -> bytes:
     if _isfinite(sum(f)):
         return _POSE_OUT_F % (*divmod(stamp, _NS), *f, stamp, seq)
     return _POSE_OUT(divmod(stamp, _NS), f, (int(stamp), int(seq)))
+
+
+_PART = Template('{"position":' + _XYZ + ',"orientation":' + _Q + "}")
+_PART_F = _PART.fast
+_HEAD = ("{" + _TS + ',"frame_id":"world","pose":').encode()
+_TAIL = b',"stamp_ns":%d,"seq":%d}'
+
+
+def pose_pair(value: tuple, t_ns: int) -> list[tuple[str, int, bytes]]:
+    """``(topic_out, pos, quat_wxyz, stamp_ns, seq)`` → the pose_in message (stamped ``t_ns``)
+    and the pose_out one (stamped ``stamp_ns``), the pose's numbers formatted once."""
+    topic_out, p, q, stamp, seq = value
+    f = (p[0], p[1], p[2], q[1], q[2], q[3], q[0])
+    part = _PART_F % f if _isfinite(sum(f)) else _PART((), f)
+    return [
+        ("", t_ns, _HEAD % divmod(t_ns, _NS) + part + b"}"),
+        (topic_out, t_ns, _HEAD % divmod(stamp, _NS) + part + _TAIL % (stamp, seq)),
+    ]
 
 
 # --- bus streams ----------------------------------------------------------------------------------

@@ -144,6 +144,14 @@ class Recorder:
         value = (pos, quat, stamp_ns, seq)
         return self._put(f"/drone/{drone}/pose_out", t_ns, encode.pose_out, value, None)
 
+    def pose_relayed(
+        self, drone: int, t_ns: int, pos: Any, quat: Any, stamp_ns: int, seq: int
+    ) -> bool:
+        """``pose_in`` and ``pose_out`` of a pose received and relayed, in one call (the station's
+        hot path: one queue entry, the numbers formatted once)."""
+        value = (f"/drone/{drone}/pose_out", pos, quat, stamp_ns, seq)
+        return self._put(f"/drone/{drone}/pose_in", t_ns, encode.pose_pair, value, None)
+
     def payload_pose(self, t_ns: int, pos: Any, quat: Any = (1.0, 0.0, 0.0, 0.0)) -> bool:
         """The payload's mocap pose."""
         return self._put(topics.PAYLOAD_POSE, t_ns, encode.pose, (pos, quat), None)
@@ -295,6 +303,13 @@ class Recorder:
                         data = enc(value, t)
                     except Exception as e:
                         self._bad(topic, e)
+                        continue
+                    if type(data) is not bytes:  # several messages from one call
+                        for tp, tt, dd in data:
+                            tp = tp or topic
+                            ch = channels.get(tp) or self._channel(tp, schema)
+                            add(ch, tt, dd, tt)
+                            n += 1
                         continue
                     ch = channels.get(topic)
                     if ch is None:

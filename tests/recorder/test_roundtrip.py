@@ -217,3 +217,21 @@ def test_close_is_idempotent_and_later_writes_are_discarded(tmp_path: Path) -> N
     assert not rec.write("/late", T0, {}) and not rec.pose_in(1, T0, (0, 0, 0))
     st2 = rec.close()
     assert st2.discarded == 2 and st2.written == 17
+
+
+def test_a_relayed_pose_is_the_same_two_messages_as_pose_in_and_pose_out(tmp_path: Path) -> None:
+    pos, quat = (1.5, -2.25, 0.875), (0.9, 0.1, -0.3, 0.2)
+    one, two = tmp_path / "one.mcap", tmp_path / "two.mcap"
+    with Recorder(one) as rec:
+        rec.pose_relayed(3, T0, pos, quat, T0 - 2_500_000, 77)
+        rec.pose_relayed(3, T0 + 5, (math.nan, 0.0, 0.0), quat, T0, 78)
+    with Recorder(two) as rec:
+        rec.pose_in(3, T0, pos, quat)
+        rec.pose_out(3, T0, pos, quat, T0 - 2_500_000, 77)
+        rec.pose_in(3, T0 + 5, (math.nan, 0.0, 0.0), quat)
+        rec.pose_out(3, T0 + 5, (math.nan, 0.0, 0.0), quat, T0, 78)
+    a = [(m.topic, m.log_time_ns, m.schema_name, m.json()) for m in read_messages(one)]
+    b = [(m.topic, m.log_time_ns, m.schema_name, m.json()) for m in read_messages(two)]
+    assert a == b and len(a) == 4
+    assert [x[0] for x in a] == ["/drone/3/pose_in", "/drone/3/pose_out"] * 2
+    assert a[2][3]["pose"]["position"]["x"] is None
