@@ -1,6 +1,6 @@
 """The flight recorder: every message of a flight in an MCAP file that loses nothing on a crash.
 
-:class:`Recorder` writes on a background thread fed by a bounded queue (a call costs ~0.5 µs and
+:class:`Recorder` writes on a background thread fed by a bounded queue (a call costs ~1 µs and
 never blocks: a full queue is a counted drop); LZ4 chunks of 64 kB, flushed every 0.5 s, so a
 ``kill -9`` loses at most the last flush period; write errors (disk full) go to ``on_error`` and
 stop the recording, never raise. :func:`read_messages` reads complete and truncated files alike,

@@ -1,7 +1,7 @@
 """The :class:`Recorder`: MCAP written on a background thread, never blocking its callers.
 
 A call (``write``, ``pose_in``, ``telemetry`` ...) appends one tuple to a bounded deque (no lock,
-no wake-up: ~0.5 µs) or, when the deque is full, counts a drop. The writer thread wakes every
+no wake-up: ~1 µs) or, when the deque is full, counts a drop. The writer thread wakes every
 ``poll_s``, encodes what is queued (:mod:`~groundstation.recorder.encode`), registers a topic's
 schema and channel when its first message comes, and adds the messages to the open chunk (LZ4,
 ``chunk_size`` bytes). Every ``flush_s`` it drains the queue and flushes: the open chunk and its
@@ -265,11 +265,10 @@ class Recorder:
             if self._metadata:
                 w.add_metadata("groundstation", self._metadata)
             self._writer = w
-            self._flush()
-            return True
         except Exception as e:  # OSError, or a file object that raises anything
             self._fail(f"cannot open the recording {self.path or self._output!r}: {_why(e)}")
             return False
+        return self._flush()
 
     def _loop(self) -> None:
         period = self._flush_s
@@ -371,6 +370,8 @@ class Recorder:
 
     def _fail(self, why: str) -> None:
         self._accepting = False
+        if self._stats.failed:  # reported once
+            return
         with self._lock:
             self._stats.failed = True
             self._stats.discarded += len(self._q)

@@ -138,3 +138,13 @@ def test_on_error_may_raise_or_close(tmp_path: Path) -> None:
 def test_bad_configuration_is_refused_at_once(bad: dict) -> None:
     with pytest.raises(ValueError):
         Recorder(io.BytesIO(), **bad)
+
+
+def test_a_failing_flush_after_a_good_start_is_reported_once() -> None:
+    """The header fits in the buffer; the first flush to the OS fails, and stays failed."""
+    disk = _Disk(room=0)
+    errors: list[str] = []
+    rec = Recorder(io.BufferedWriter(disk, 1 << 16), on_error=errors.append, flush_s=0.01)
+    _wait(lambda: rec.failed)
+    time.sleep(0.05)  # several flush periods
+    assert rec.close().failed and len(errors) == 1
