@@ -13,6 +13,7 @@ _PAYLOAD = {"r": 0.95, "g": 0.6, "b": 0.1, "a": 1.0}
 _CABLE = {"r": 0.2, "g": 0.2, "b": 0.2, "a": 1.0}
 _SLACK = {"r": 0.6, "g": 0.6, "b": 0.6, "a": 0.6}
 _IDENTITY = (1.0, 0.0, 0.0, 0.0)
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,7 +45,16 @@ def scene_dict(frame: SceneFrame, t_ns: int) -> dict[str, Any]:
     ts = {"sec": sec, "nsec": nsec}
 
     def entity(eid: str, **prims: Any) -> dict[str, Any]:
-        return {"timestamp": ts, "frame_id": "world", "id": eid, "frame_locked": False, **prims}
+        # every field of foxglove.SceneEntity present (a JSON reader gets no protobuf defaults)
+        return {
+            "timestamp": ts,
+            "frame_id": "world",
+            "id": eid,
+            "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": False,
+            "metadata": [],
+            **{k: prims.get(k, []) for k in _PRIMITIVES},
+        }
 
     s = frame.drone_size
     out = []
@@ -70,6 +80,8 @@ def scene_dict(frame: SceneFrame, t_ns: int) -> dict[str, Any]:
                     "scale_invariant": False,
                     "points": [_xyz(p), _xyz(frame.payload)],
                     "color": color,
+                    "colors": [],
+                    "indices": [],
                 }
             )
         out.append(entity("cables", lines=lines))

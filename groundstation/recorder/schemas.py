@@ -92,6 +92,8 @@ LOG = Schema(
 )
 
 _PRIM_POSE = {"pose": POSE, "color": COLOR}
+_UNUSED = ("arrows", "cylinders", "triangles", "texts", "models")
+"""SceneEntity primitives the recorder writes empty."""
 SCENE_UPDATE = Schema(
     "foxglove.SceneUpdate",
     _obj(
@@ -109,6 +111,8 @@ SCENE_UPDATE = Schema(
                         "id": _STR,
                         "lifetime": _obj({"sec": _INT, "nsec": _INT}),
                         "frame_locked": _BOOL,
+                        "metadata": {"type": "array", "items": _obj({"key": _STR, "value": _STR})},
+                        **{k: {"type": "array"} for k in _UNUSED},
                         "cubes": {"type": "array", "items": _obj({**_PRIM_POSE, "size": XYZ})},
                         "spheres": {"type": "array", "items": _obj({**_PRIM_POSE, "size": XYZ})},
                         "lines": {
@@ -120,6 +124,8 @@ SCENE_UPDATE = Schema(
                                     "thickness": _NUM,
                                     "scale_invariant": _BOOL,
                                     "points": {"type": "array", "items": XYZ},
+                                    "colors": {"type": "array", "items": COLOR},
+                                    "indices": {"type": "array", "items": _INT},
                                 }
                             ),
                         },
