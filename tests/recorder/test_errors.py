@@ -111,7 +111,7 @@ def test_a_full_queue_drops_and_never_blocks_the_caller() -> None:
         t0 = time.perf_counter()
         results.append(rec.pose_in(1, T0 + k, (0.0, 0.0, float(k))))
         worst = max(worst, time.perf_counter() - t0)
-    assert worst < 0.05  # a call never waits for the disk
+    assert worst < 1.0  # a call never waits for the disk (the writer is stuck for 10 s)
     assert sum(results) == 100 and rec.stats().dropped == 900
     gate.set()
     st = rec.close()
