@@ -362,6 +362,8 @@ class _JsonScanner:
         t = self.text
         pos = _Pos(*self._lc(i))
         self.budget.add_nodes(1, pos.line, pos.column)
+        if self.budget.nodes & 255 == 1:
+            self.budget.check_time(pos.line)
         if t[i] == "{":
             i = self._ws(i + 1)
             if t[i] == "}":

@@ -28,7 +28,13 @@ from groundstation.core.planning.feasibility import (
     check_samples,
 )
 from groundstation.mission.errors import MissionError, MissionIssue
-from groundstation.mission.loader import SourceMap, parse_mission_with_positions, source_map
+from groundstation.mission.loader import (
+    DEFAULT_LIMITS,
+    SourceMap,
+    parse_mission_with_positions,
+    read_text,
+    source_map,
+)
 
 MAX_DURATION = 86400.0
 """s: longer plans are rejected rather than sampled (a typo like ``duration: 4e61``)."""
@@ -451,22 +457,27 @@ def validate_mission(
     return report
 
 
-def validate_text(text: str, source: str = "<mission>.yaml", dt: float = 0.05) -> ValidationReport:
-    """Parse, compile and check mission text (YAML or JSON by ``source``'s suffix)."""
+def validate_text(
+    text: str, source: str = "<mission>.yaml", dt: float = 0.05, max_bytes: int | None = None
+) -> ValidationReport:
+    """Parse, compile and check mission text (YAML or JSON by ``source``'s suffix); text over
+    ``max_bytes`` (default the loader's 1 MiB) is a schema error."""
     try:
-        mission, positions = parse_mission_with_positions(text, source)
+        mission, positions = parse_mission_with_positions(text, source, max_bytes=max_bytes)
     except MissionError as e:
         return _schema_report(source, e.issues)
     return validate_mission(mission, source, text, dt, positions)
 
 
-def validate_file(path: str | Path, dt: float = 0.05) -> ValidationReport:
-    path = Path(path)
+def validate_file(
+    path: str | Path, dt: float = 0.05, max_bytes: int | None = None
+) -> ValidationReport:
+    """:func:`validate_text` of a file, read no further than ``max_bytes``."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        return _schema_report(str(path), [MissionIssue("", f"cannot read the file: {e}")])
-    return validate_text(text, str(path), dt)
+        text = read_text(path, DEFAULT_LIMITS.max_bytes if max_bytes is None else max_bytes)
+    except MissionError as e:
+        return _schema_report(str(path), e.issues)
+    return validate_text(text, str(path), dt, max_bytes)
 
 
 def _schema_report(source: str, issues: list[MissionIssue]) -> ValidationReport:

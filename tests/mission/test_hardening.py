@@ -216,3 +216,16 @@ def test_size_limit_file(tmp_path: Path) -> None:
 )
 def test_repository_missions_load(path: Path) -> None:
     assert load_mission(path).plan
+
+
+def test_validator_applies_the_limits(tmp_path: Path) -> None:
+    from groundstation.mission.validate import validate_file, validate_text
+
+    p = tmp_path / "big.yaml"
+    p.write_text(MISSION + "#" * 5000)
+    (err,) = validate_file(p, max_bytes=4096).errors
+    assert err.source == "schema" and "max_bytes" in err.message
+    (err,) = validate_text(billion_laughs()).errors
+    assert "max_nodes" in err.message and err.line == 6
+    (issue,) = _issues(json.dumps({"version": 1}), "m.json", limits=Limits(timeout=-1.0))
+    assert "timeout" in issue.message and issue.line == 1
