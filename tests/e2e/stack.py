@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.bus import api, keys
 from groundstation.bus import codec as c
-from groundstation.bus import keys
 from groundstation.bus.session import AsyncBus, member_config
 from groundstation.commands.sim import companion_argv, sitl_argv, station_argv
 from groundstation.sitl.publish import decode_truth, truth_key
@@ -70,6 +70,11 @@ class Recorder:
     the station's (simulated time − mission time) from its lockstep acks."""
 
     truth: list[tuple[int, dict[int, np.ndarray]]] = field(default_factory=list)
+    truth_d: list[dict[int, np.ndarray]] = field(default_factory=list)
+    """Per truth row: drone → the true force disturbance low-passed at the observer's W3."""
+    observer: dict[int, list[tuple[int, np.ndarray]]] = field(
+        default_factory=lambda: defaultdict(list)
+    )
     setpoints: dict[int, list[tuple[int, np.ndarray]]] = field(
         default_factory=lambda: defaultdict(list)
     )
@@ -78,6 +83,7 @@ class Recorder:
     offset_ns: int | None = None
     """Lockstep: simulated − mission time of the station (from its first ack)."""
     _pending: list[tuple[int, int, np.ndarray]] = field(default_factory=list)
+    observer_summary: dict[int, str] = field(default_factory=dict)
 
     def open(self, stack: Stack) -> None:
         self.lockstep = stack.lockstep
@@ -86,12 +92,24 @@ class Recorder:
         self.bus.subscribe_callback(keys.team_wildcard(stack.team, keys.Kind.SETPOINT), self._on_sp)
         if self.lockstep:
             self.bus.subscribe_callback(keys.sim_ack_key(stack.team), self._on_ack)
+            # the companions' D̂ as the station streams it (a peer-mode hub does not forward the
+            # companions' own observer topic to other peers)
+            self.bus.subscribe_callback(api.stream_key(stack.team, api.Stream.DRONES), self._on_ob)
 
     def _on_truth(self, key: str, data: bytes) -> None:
         with contextlib.suppress(ValueError):
             t = decode_truth(data)
             at = round(t.t_sim * 1e9) if self.lockstep else t.stamp_ns
             self.truth.append((at, {r.drone: np.array(r.pos) for r in t.rows}))
+            self.truth_d.append({r.drone: np.array(r.dforce_lp) for r in t.rows})
+
+    def _on_ob(self, key: str, data: bytes) -> None:
+        if self.offset_ns is None:
+            return
+        ds = api.DroneStates.model_validate_json(data)
+        at = round(ds.t * 1e9) + self.offset_ns
+        for d in ds.drones:
+            self.observer[d.id].append((at, np.array(d.d_hat)))
 
     def _on_ack(self, key: str, data: bytes) -> None:
         with contextlib.suppress(c.CodecError):
@@ -141,6 +159,23 @@ class Recorder:
             pos = np.array([rows[i] for (_, rows) in self.truth])[sel]
             ref = np.stack([np.interp(tr_t[sel], sp_t, sp_p[:, k]) for k in range(3)], axis=1)
             out[i] = np.linalg.norm(pos - ref, axis=1)
+        return out
+
+    def observer_error(self, settle: float = 5.0) -> dict[int, np.ndarray]:
+        """Lockstep: drone → |D̂ − D_lp| (N) from ``settle`` s after the first setpoint to the
+        last, D̂ as the station's drones stream shows it (10 Hz, from 20 Hz telemetry: up to
+        ~0.15 s old), D_lp the true disturbance low-passed at the observer's bandwidth. A frozen
+        observer at −m g e3 would score the cable pull (~1 N here)."""
+        out = {}
+        tr_t = np.array([t for t, _ in self.truth], dtype=float)
+        for i in IDS:
+            sp_t = [t for t, _ in self.setpoints[i]]
+            ob = self.observer[i]
+            ob_t = np.array([t for t, _ in ob], dtype=float)
+            sel = (ob_t >= sp_t[0] + settle * 1e9) & (ob_t <= sp_t[-1])
+            d = np.array([row[i] for row in self.truth_d])
+            ref = np.stack([np.interp(ob_t[sel], tr_t, d[:, k]) for k in range(3)], axis=1)
+            out[i] = np.linalg.norm(np.array([f for _, f in ob])[sel] - ref, axis=1)
         return out
 
     def truth_pos(self, drone: int) -> np.ndarray:

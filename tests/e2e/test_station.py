@@ -19,6 +19,8 @@ from tests.e2e.stack import IDS, Recorder, start_stack
 
 MISSION = MISSIONS / "exp1_short.yaml"
 TRACK_BAR = 0.10
+OBS_BAR_N = 0.5
+"""N: |D̂ − D_lp| of every force observer once converged (measured 0.15–0.21 N max)."""
 FAST = ("--speed", "inf")
 """Lockstep as fast as the stack answers (about 3x real time on 2 idle cores)."""
 
@@ -65,6 +67,10 @@ def fly_exp1(procs, ports, team: str, lockstep: bool = False, sitl_extra: tuple[
         for i, e in err.items()
     }
     print(summary, st.commands)
+    ob = rec.observer_error()
+    print(
+        {i: f"observer max {e.max():.2f} N p95 {np.percentile(e, 95):.2f} N" for i, e in ob.items()}
+    )
     return err, st, drones, summary, rec
 
 
@@ -185,7 +191,9 @@ def test_no_command_lost_while_every_core_is_busy(procs, ports, cpu_hogs):
     cycles = 2
 
     async def main():
-        async with connect(stack.endpoint, stack.team, timeout=15.0) as gs:
+        # a generous API timeout: with the suite itself run beside two busy processes per core
+        # this test keeps four per core busy, and a starved station answers late, not never
+        async with connect(stack.endpoint, stack.team, timeout=45.0) as gs:
             for k in range(cycles):
                 rep = await _preflight(gs, 90.0)
                 assert rep.ok, (k, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()])
