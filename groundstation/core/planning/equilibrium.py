@@ -154,13 +154,10 @@ def hanging_equilibrium_many(
     F[:, 2] = -payload_mass * gravity
     if extra_force is not None:
         F = F + np.broadcast_to(np.asarray(extra_force, dtype=float), (B, 3))
-    if _kernel is not None and n <= _KERNEL_MAX_N and B > 0:
+    if _kernel is not None and B > 0:
         return _many_kernel(X, L, F)
     return _many_numpy(X, L, F)
 
-
-_KERNEL_MAX_N = 8
-"""Largest team for the compiled kernel (its candidate count grows as n³; beyond, numpy)."""
 
 try:  # the compiled kernel when numba is installed (the project depends on it)
     from groundstation.core.planning._eq_kernel import equilibrium_kernel as _kernel
