@@ -40,9 +40,13 @@ NEEDS_PREFLIGHT = (TeamState.IDLE, TeamState.PREFLIGHT, TeamState.LANDED)
 PREFLIGHT_WAIT = 45.0
 """s that Start keeps running preflight while it fails."""
 JOGS: dict[str, tuple[int, float]] = {
-    "-x": (0, -1.0), "+x": (0, 1.0), "-y": (1, -1.0), "+y": (1, 1.0), "-z": (2, -1.0),
+    "-x": (0, -1.0),
+    "+x": (0, 1.0),
+    "-y": (1, -1.0),
+    "+y": (1, 1.0),
+    "-z": (2, -1.0),
     "+z": (2, 1.0),
-}  # fmt: skip
+}
 """Jog button → (axis, sign)."""
 PREVIEW_INTERVAL = 0.125
 """s, the shortest time between two formation checks sent while dragging (8 a second). The
@@ -418,6 +422,17 @@ class ConsoleActions:
             return False
         self._goto_edited(rev)
         return True
+
+    def goto_plan(self, session: int | None) -> bool:
+        """Open a leader move back onto the plan (the goto offset to zero), previewed like any
+        other. After a goto, resume flies the rest of the plan shifted by that offset."""
+        if not self._allowed(session, "move the leader"):
+            return False
+        st, lead = self.model.status, self.model.leader_ref()
+        if st is None or lead is None:
+            return False
+        back = tuple(a - b for a, b in zip(lead, st.leader_offset, strict=True))
+        return self.edit_goto(session, back, by_input=True)
 
     def set_goto_duration(self, session: int | None, duration: float) -> None:
         if self.model.has_control(session):

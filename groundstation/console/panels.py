@@ -121,9 +121,11 @@ class Panels:
         with self.safety.add_tab("Team", viser.Icon.DRONE):
             self.head = g.add_html("<b>connecting to the station…</b>")
             self.land_all = g.add_button(
-                "LAND ALL", color="orange", icon=viser.Icon.PLANE_ARRIVAL,
+                "LAND ALL",
+                color="orange",
+                icon=viser.Icon.PLANE_ARRIVAL,
                 hint="Land every drone where it is (any browser, any time; hotkey L)",
-            )  # fmt: skip
+            )
             self.take = g.add_button("Take control", icon=viser.Icon.HAND_STOP)
         with contextlib.suppress(AttributeError, TypeError, ValueError):
             self.safety.float(x=15, y=-15, width=360)
@@ -189,9 +191,11 @@ class Panels:
         with g.add_folder("Leader goto (team paused)"):
             self.goto_verdict = g.add_html("")
             self.goto_target = g.add_vector3(
-                "Leader target (m)", (0.0, 0.0, 0.0), step=0.05,
+                "Leader target (m)",
+                (0.0, 0.0, 0.0),
+                step=0.05,
                 hint="where the leader's reference goes; the team follows in formation",
-            )  # fmt: skip
+            )
 
             def target(_: Any) -> None:
                 if self._operator():
@@ -207,9 +211,13 @@ class Panels:
 
             self.jog.on_click(jogged)
             self.goto_time = g.add_number(
-                "Move time (s, 0: auto)", 0.0, min=0.0, max=600.0, step=0.5,
+                "Move time (s, 0: auto)",
+                0.0,
+                min=0.0,
+                max=600.0,
+                step=0.5,
                 hint="0: a minimum-jerk move at the mission's speed and acceleration limits",
-            )  # fmt: skip
+            )
 
             def goto_time(_: Any) -> None:
                 if self._operator():
@@ -222,6 +230,13 @@ class Panels:
             self._on(self.go, lambda: a.apply_goto(s))
             self.goto_cancel = g.add_button("Cancel move", icon=viser.Icon.X)
             self._on(self.goto_cancel, lambda: a.cancel_goto(s))
+            self.goto_back = g.add_button(
+                "Back onto the plan (preview)",
+                icon=viser.Icon.ARROW_BACK_UP,
+                disabled=True,
+                hint="a move that takes the leader's offset from the plan back to zero",
+            )
+            self._on(self.goto_back, lambda: a.goto_plan(s))
         tabs = g.add_tab_group()
         with tabs.add_tab("Drones", viser.Icon.DRONE):
             self.table = g.add_html("")
@@ -239,8 +254,10 @@ class Panels:
                     viser.uplot.Series(label="predicted", stroke="#2ca02c", dash=(6, 4)),
                     viser.uplot.Series(label="estimated", stroke="#e6b800"),
                 ),
-                title="payload height (m)", aspect=1.6, order=3.0,
-            )  # fmt: skip
+                title="payload height (m)",
+                aspect=1.6,
+                order=3.0,
+            )
         with tabs.add_tab("Log", viser.Icon.LIST):
             self.log = g.add_html("")
         self._control_buttons = [
@@ -254,9 +271,12 @@ class Panels:
                    for k, i in enumerate(ids)]  # fmt: skip
         with self.plots_tab:
             return self.gui.add_uplot(
-                data=(np.zeros(2, np.float32),) * (len(ids) + 1), series=tuple(series),
-                title=title, aspect=1.6, order=order,
-            )  # fmt: skip
+                data=(np.zeros(2, np.float32),) * (len(ids) + 1),
+                series=tuple(series),
+                title=title,
+                aspect=1.6,
+                order=order,
+            )
 
     def _gamma_inputs(self, followers: tuple[int, ...]) -> None:
         for h in self.gammas.values():
@@ -421,6 +441,9 @@ class Panels:
         self._set("goto_verdict", self.goto_verdict, "content", _goto_verdict_html(snap, movable))
         self._set("go", self.go, "disabled", not (mine and snap.can_go()))
         self._set("goto_cancel", self.goto_cancel, "disabled", not (mine and snap.goto is not None))
+        off = snap.status.leader_offset if snap.status is not None else (0.0, 0.0, 0.0)
+        shifted = norm3(off) >= 0.005
+        self._set("goto_back", self.goto_back, "disabled", not (mine and movable and shifted))
 
     def _plots(self, snap: Snapshot) -> None:
         ids = snap.plot_ids
@@ -477,8 +500,10 @@ def _verdict_html(snap: Snapshot) -> str:
         return "<div class='gs-verdict gs-pending' style='color:#666'><b>checking…</b></div>"
     if pv.decision is None:
         why = "".join(f"<li>{_esc(r)}</li>" for r in pv.reasons[:6])
-        return (f"<div class='gs-verdict gs-refused' style='color:#c62828'><b>cannot check: "
-                f"{_esc(pv.error)}</b><ul>{why}</ul></div>")  # fmt: skip
+        return (
+            f"<div class='gs-verdict gs-refused' style='color:#c62828'><b>cannot check: "
+            f"{_esc(pv.error)}</b><ul>{why}</ul></div>"
+        )
     d = pv.decision
     pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m ({d.payload_lift:+.2f})"
     return _decision_html("gs-verdict", d, f"payload z {pay}")
@@ -504,15 +529,28 @@ def _decision_html(cls: str, d: Any, first: str) -> str:
 
 
 def _goto_verdict_html(snap: Snapshot, movable: bool) -> str:
+    off = snap.status.leader_offset if snap.status is not None else (0.0, 0.0, 0.0)
+    note = (
+        f"<div class='gs-offset' style='color:#b26a00'>leader offset from the plan {_xyz(off)} m:"
+        " resume flies the rest of the plan shifted by it</div>"
+        if norm3(off) >= 0.005
+        else ""
+    )
+    return _goto_verdict(snap, movable) + note
+
+
+def _goto_verdict(snap: Snapshot, movable: bool) -> str:
     g, pv = snap.goto, snap.preview
     if pv is not None and pv.kind != "goto":
         pv = None
     if g is None:
         if pv is not None and pv.decision is not None and pv.decision.applied:
             d = pv.decision
-            return (f"<div class='gs-goto gs-moving'><b style='color:#2e7d32'>flying</b>: "
-                    f"decision {d.id}, leader to {_xyz(d.target)} in "
-                    f"{d.t_end - d.t_start:.1f} s</div>")  # fmt: skip
+            return (
+                f"<div class='gs-goto gs-moving'><b style='color:#2e7d32'>flying</b>: "
+                f"decision {d.id}, leader to {_xyz(d.target)} in "
+                f"{d.t_end - d.t_start:.1f} s</div>"
+            )
         hint = (
             "drag the leader's gizmo or jog to preview a move of the whole team"
             if movable
@@ -524,13 +562,17 @@ def _goto_verdict_html(snap: Snapshot, movable: bool) -> str:
         return "<div class='gs-goto gs-pending' style='color:#666'><b>checking…</b></div>"
     if pv.decision is None:
         why = "".join(f"<li>{_esc(r)}</li>" for r in pv.reasons[:6])
-        return (f"<div class='gs-goto gs-refused' style='color:#c62828'><b>cannot check: "
-                f"{_esc(pv.error)}</b><ul>{why}</ul></div>")  # fmt: skip
+        return (
+            f"<div class='gs-goto gs-refused' style='color:#c62828'><b>cannot check: "
+            f"{_esc(pv.error)}</b><ul>{why}</ul></div>"
+        )
     d = pv.decision
     dist = float(np.linalg.norm(np.subtract(g.target, g.base)))
     pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m"
-    first = (f"leader to {_xyz(g.target)} ({dist:.2f} m in {d.t_end - d.t_start:.1f} s)<br>"
-             f"payload z {pay}")  # fmt: skip
+    first = (
+        f"leader to {_xyz(g.target)} ({dist:.2f} m in {d.t_end - d.t_start:.1f} s)<br>"
+        f"payload z {pay}"
+    )
     return _decision_html("gs-goto", d, first)
 
 

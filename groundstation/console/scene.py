@@ -105,9 +105,14 @@ class SceneView:
         )
         self.formation = scene.add_frame("/formation", show_axes=False)
         self.arrows = scene.add_arrows(
-            "/formation/gammas", np.zeros((1, 2, 3), np.float32), (90, 90, 220),
-            shaft_radius=0.008, head_radius=0.025, head_length=0.06, visible=False,
-        )  # fmt: skip
+            "/formation/gammas",
+            np.zeros((1, 2, 3), np.float32),
+            (90, 90, 220),
+            shaft_radius=0.008,
+            head_radius=0.025,
+            head_length=0.06,
+            visible=False,
+        )
         self.ghosts: Any = None
         self._ghost_n = 0
         self.ghost_cables = scene.add_line_segments(
@@ -120,9 +125,14 @@ class SceneView:
             "/ghost/payload/label", "", position=(0.0, 0.0, -0.12), visible=False
         )
         self.goto_arrow = scene.add_arrows(
-            "/formation/goto", np.zeros((1, 2, 3), np.float32), GREY,
-            shaft_radius=0.012, head_radius=0.04, head_length=0.1, visible=False,
-        )  # fmt: skip
+            "/formation/goto",
+            np.zeros((1, 2, 3), np.float32),
+            GREY,
+            shaft_radius=0.012,
+            head_radius=0.04,
+            head_length=0.1,
+            visible=False,
+        )
 
     def _changed(self, snap: Snapshot, tag: str, *keys: str) -> bool:
         """Did any of ``keys`` change since ``tag`` last looked?"""
@@ -206,11 +216,14 @@ class SceneView:
                 pos[k] = start + np.asarray(geo.formation.get(i, (0.0, 0.0, 0.0)))
                 pos[k, 2] = geo.floor_z
         self.drones = self.scene.add_batched_meshes_simple(
-            "/team/drones", self.vertices, self.faces,
+            "/team/drones",
+            self.vertices,
+            self.faces,
             batched_wxyzs=np.tile(np.array([1.0, 0, 0, 0], np.float32), (n, 1)),
-            batched_positions=pos, batched_colors=np.tile(LOOK_COLORS["lost"], (n, 1)),
+            batched_positions=pos,
+            batched_colors=np.tile(LOOK_COLORS["lost"], (n, 1)),
             lod="off",
-        )  # fmt: skip
+        )
         for k, i in enumerate(ids):
             self.labels[i] = self.scene.add_label(
                 f"/team/label{i}", str(i), position=tuple(pos[k] + [0, 0, LABEL_LIFT]),
@@ -450,9 +463,13 @@ class GizmoSet:
         leader = drone == self.LEADER
         name = f"{self.prefix}_leader" if leader else f"{self.prefix}/slot{drone}"
         g = self.scene.add_transform_controls(
-            name, scale=self.scale * (1.3 if leader else 1.0), disable_rotations=True,
-            active_axes=(True, True, False), depth_test=False, line_width=3.0,
-        )  # fmt: skip
+            name,
+            scale=self.scale * (1.3 if leader else 1.0),
+            disable_rotations=True,
+            active_axes=(True, True, False),
+            depth_test=False,
+            line_width=3.0,
+        )
 
         async def moved(event: viser.TransformControlsEvent) -> None:
             # async: viser runs it on its loop in message order (a thread-pool callback may run

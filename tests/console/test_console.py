@@ -137,6 +137,8 @@ def test_gamma_input_previews_and_apply_flies_it(console: ConsoleApp, live: Live
     assert "ACCEPTED" in p.verdict.content
     assert console.scene.ghost_payload.visible
     assert np.allclose(console.scene.ghost_payload.position, pv.decision.payload_pos, atol=1e-4)
+    z = f"{pv.decision.payload_pos[2]:.2f} m"
+    assert z in console.scene.ghost_label.text and z in p.verdict.content  # one decision drawn
     click(p.apply)
     assert live.requests("apply_formation") == 1
     assert console.model.edit is None and console.model.previous_formation is not None
@@ -344,8 +346,9 @@ def test_goto_and_formation_edits_exclude_each_other() -> None:
 
     m = ConsoleModel()
     m.connect(1)
-    geo = MissionGeometry("m", "", (1, 2), 1, None, 0.0, None, (), (), np.zeros((2, 3)),
-                          {2: (1.0, 0.0, 0.0)}, 0.8, {})  # type: ignore[arg-type]  # fmt: skip
+    geo = MissionGeometry(
+        "m", "", (1, 2), 1, None, 0.0, None, (), (), np.zeros((2, 3)), {2: (1.0, 0.0, 0.0)}, 0.8, {}
+    )  # type: ignore[arg-type]
     m.set_geometry(geo)
     m.on_drones(
         DroneStates(
@@ -410,6 +413,8 @@ def test_leader_jog_previews_the_team_and_apply_flies_it(
     assert np.allclose(ghosts, want, atol=1e-3)
     assert sc.goto_arrow.visible and sc.ghost_payload.visible
     assert np.allclose(sc.ghost_payload.position, pv.decision.payload_pos, atol=1e-4)
+    z = f"{pv.decision.payload_pos[2]:.2f} m"
+    assert z in sc.ghost_label.text and z in p.goto_verdict.content
     assert np.allclose(np.asarray(p.goto_target.value), target, atol=1e-3)
     click(p.go)
     assert live.requests("goto") == 2
@@ -430,6 +435,11 @@ def test_leader_jog_previews_the_team_and_apply_flies_it(
     assert np.allclose(st.leader_offset, (0.4, -0.2, 0.0), atol=0.01)  # from the plan's x_1d
     follower = next(d for d in console.station.drones().drones if d.id == 2)
     assert np.allclose(follower.ref_pos, target + np.asarray(st.gammas[2]), atol=0.01)
+    wait_for(lambda: np.linalg.norm(console.model.status.leader_offset) > 0.4, 5, "the offset")
+    console.draw()
+    assert "offset from the plan" in p.goto_verdict.content and not p.goto_back.disabled
+    click(p.goto_back)  # a move back onto the plan, previewed like any other
+    assert np.allclose(console.model.goto.target, lead, atol=0.011)
 
 
 def test_leader_drag_out_of_the_fence_is_red_and_cannot_fly(
