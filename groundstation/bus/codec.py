@@ -129,6 +129,10 @@ class SupervisorState(IntEnum):
     TRACKING = 1
     HOLD = 2
     LAND = 3
+    DESCEND = 4
+    """No station: lowering the payload to the floor at a set rate."""
+    CLEAR = 5
+    """No station, payload down: moving clear of it and its cable before landing."""
 
 
 TEL_ARMED = 1

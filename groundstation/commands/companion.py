@@ -7,6 +7,7 @@ import asyncio
 import contextlib
 import logging
 import signal
+import sys
 
 
 def _fc_endpoint(text: str) -> tuple[str, int]:
@@ -41,7 +42,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--team", default="team1", help="team name in the bus keys")
     parser.add_argument("--mission", default=None, help="mission file (vehicle parameters)")
     parser.add_argument("--stale-after", type=float, default=0.5, help="s without setpoints → hold")
-    parser.add_argument("--land-after", type=float, default=5.0, help="s of hold → land")
+    parser.add_argument(
+        "--land-after",
+        type=float,
+        default=5.0,
+        help="s of hold → lower the payload at --descent-rate, move clear of it, land",
+    )
+    parser.add_argument("--descent-rate", type=float, default=0.3, help="m/s of that descent (0.3)")
+    parser.add_argument(
+        "--wait-after",
+        type=float,
+        default=5.0,
+        help="s after a control start with no setpoint before landing (0: never)",
+    )
     parser.add_argument("--ext-nav", choices=("vision", "mocap"), default="vision")
     parser.add_argument("--state-rate", type=float, default=400.0, help="Hz asked of the FC")
     parser.add_argument(
@@ -80,9 +93,17 @@ def run(args: argparse.Namespace) -> int:
         ext_nav=args.ext_nav,
         state_rate_hz=args.state_rate,
         lockstep=args.lockstep,
+        descent_rate=args.descent_rate,
+        wait_after=args.wait_after or None,
     )
     if args.mission:
-        cfg.drone = _drone_from_mission(args.mission, args.id) or cfg.drone
+        from groundstation.mission import MissionError
+
+        try:
+            cfg.drone, cfg.limits = _from_mission(args.mission, args.id)
+        except (MissionError, OSError) as e:
+            print(f"error: mission {args.mission}: {e}", file=sys.stderr)
+            return 2
 
     async def main() -> None:
         stop = asyncio.Event()
@@ -96,17 +117,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _drone_from_mission(path: str, drone_id: int):  # pragma: no cover - depends on mission schema
-    """The drone's parameters from the mission file, if the schema carries them."""
-    try:
-        from groundstation.mission import load_mission
+def _from_mission(path: str, drone_id: int):
+    """Drone ``drone_id``'s parameters (its overrides on the team's defaults; the defaults when it
+    is not in the mission, said in a warning) and the mission's geofence and speed limit."""
+    from groundstation.companion.supervisor import Limits
+    from groundstation.core.vehicle import DroneParams
+    from groundstation.mission import load_mission
 
-        mission = load_mission(path)
-        team = getattr(mission, "team", None)
-        drones = getattr(team, "drones", None)
-        if drones and len(drones) >= drone_id:
-            to_params = getattr(drones[drone_id - 1], "to_params", None)
-            return to_params() if to_params else None
-    except Exception as exc:  # fall back to defaults, say so
-        logging.getLogger("groundstation.companion").warning("mission not used: %s", exc)
-    return None
+    mission = load_mission(path)
+    team = mission.team
+    drone = next((d.params(team.defaults) for d in team.drones if d.id == drone_id), None)
+    if drone is None:
+        logging.getLogger("groundstation.companion").warning(
+            "drone %d is not in %s: default vehicle parameters", drone_id, path
+        )
+        drone = DroneParams()
+    fence = mission.safety.geofence
+    return drone, Limits(tuple(fence.lo), tuple(fence.hi), float(mission.safety.max_speed))

@@ -92,9 +92,9 @@ from groundstation.companion.control import (
     attitude_from_mavlink_f,
 )
 from groundstation.companion.scheduler import Decimator, PeriodStats, RateScheduler
-from groundstation.companion.supervisor import SetpointSupervisor
+from groundstation.companion.supervisor import Limits, SetpointSupervisor
 from groundstation.core.control.gains import PaperGains
-from groundstation.core.frames import enu_to_ned, euler_enu_to_ned, quat_to_euler
+from groundstation.core.frames import GRAVITY, enu_to_ned, euler_enu_to_ned, quat_to_euler
 from groundstation.core.vehicle import DroneParams
 
 log = logging.getLogger("groundstation.companion")
@@ -118,6 +118,8 @@ CMD_RETRY_WINDOW_NS = 10_000_000_000
 CMD_RESEND_GAP = 0.1
 """s between two copies of one COMMAND_LONG, however fast the station retries."""
 RELIABLE_KINDS = frozenset({keys.Kind.EVENT, keys.Kind.ACK})
+LAND_RETRY = 2.0
+"""s between the companion's own LAND requests until the flight controller is in LAND."""
 
 FALLBACK_GRACE = 0.5
 """Periods past the deadline the loop waits for a complete input before stepping on the latest."""
@@ -153,6 +155,12 @@ class CompanionConfig:
     spin: float = 0.0
     lockstep: bool = False
     """Simulated time from the flight controller's time_boot, one step per input (docstring)."""
+    wait_after: float | None = 5.0
+    """s after a control start with no setpoint before the drone lands (None: never)."""
+    limits: Limits | None = None
+    """The mission's geofence and speed limit: setpoints beyond them are refused."""
+    descent_rate: float = 0.3
+    """m/s of the payload-lowering descent when the station is lost."""
 
 
 @dataclass
@@ -212,7 +220,15 @@ class Companion:
         self.cfg = cfg
         self.id = cfg.drone_id
         self.counters = Counters()
-        self.supervisor = SetpointSupervisor(cfg.stale_after, cfg.land_after)
+        self.supervisor = SetpointSupervisor(
+            cfg.stale_after,
+            cfg.land_after,
+            wait_after=cfg.wait_after,
+            limits=cfg.limits,
+            descent_rate=cfg.descent_rate,
+        )
+        self._mg = cfg.drone.mass * GRAVITY
+        self._land_sent = -1e9
         self.force = ForceLoop(cfg.drone, cfg.gains)
         self.loop_stats = PeriodStats(1.0 / cfg.gains.force_rate_hz)
         self.pose_decimator = Decimator(cfg.pose_rate_hz)
@@ -658,7 +674,7 @@ class Companion:
             self.event(c.EventCode.STATUSTEXT, "start control refused: no state", 4)
             return MAV_RESULT_DENIED
         with self._lock:
-            self.supervisor.reset()
+            self.supervisor.start(self.clock())
             self.force.reset(st)
             self._sup_state = self.supervisor.state
         self.controlling = True
@@ -768,6 +784,9 @@ class Companion:
             return
         tgt = self.force.step(st, ref.pos, ref.vel, ref.acc, ref.yaw)
         self._last_target = tgt
+        d = self.force.D_hat[0]
+        with self._lock:  # the cable's pull (eq. 11: D = −m g e3 + tension + drag)
+            self.supervisor.cable(t, (float(d[0]), float(d[1]), float(d[2]) + self._mg))
         tb = (st.time_boot_ms if st.time_boot_ms >= 0 else int(st.t_fc * 1000)) & 0xFFFFFFFF
         mav, sock = self._mav, self._sock
         with self._lock:
@@ -793,10 +812,24 @@ class Companion:
             self.event(c.EventCode.SETPOINT_STALE, "setpoints stale: holding position", 4)
         elif sup is c.SupervisorState.TRACKING:
             self.event(c.EventCode.SETPOINT_RESUMED, "setpoints resumed")
+        elif sup is c.SupervisorState.DESCEND:
+            self.event(
+                c.EventCode.LANDING,
+                f"setpoints lost: lowering the payload at {self.cfg.descent_rate:g} m/s",
+                3,
+            )
+        elif sup is c.SupervisorState.CLEAR:
+            self.event(c.EventCode.LANDING, "payload down: moving clear of it to land", 4)
         elif sup is c.SupervisorState.LAND:
-            self.event(c.EventCode.LANDING, "setpoints lost: landing", 3)
+            self.event(c.EventCode.LANDING, "landing on its own", 3)
             self._stop_control("landing", send_hold=False)
-            self._set_mode(MODE_LAND)
+            self._land_on_own()
+
+    def _land_on_own(self) -> None:
+        """LAND mode, relayed (its ACK absorbed); :meth:`_periodic` repeats it until the flight
+        controller is in LAND or disarmed."""
+        self._land_sent = time.monotonic()
+        self._set_mode(MODE_LAND)
 
     # --- periodic -----------------------------------------------------------------------------
 
@@ -854,6 +887,15 @@ class Companion:
                 self._stop_control("flight-controller link lost", send_hold=False)
                 self.event(c.EventCode.FC_LINK_LOST, f"no data from flight controller {self.id}", 2)
             self._expire_commands(now)
+            if (
+                self.supervisor.state is c.SupervisorState.LAND
+                and self.armed
+                and self.custom_mode != MODE_LAND
+                and now - self._land_sent > LAND_RETRY
+                and not self._pending.get(mavlink.MAV_CMD_DO_SET_MODE)
+            ):
+                self.event(c.EventCode.LANDING, "still not in LAND: asking again", 4)
+                self._land_on_own()
             self._publish(keys.Kind.TELEMETRY, self.telemetry())
             self._publish(
                 keys.Kind.OBSERVER,

@@ -30,7 +30,12 @@ async def _scenario() -> dict:
     fc = FakeFC(fc_port, sysid=2).start()
     hub = AsyncBus.open(hub_config(bus_port))
     cfg = CompanionConfig(
-        drone_id=2, fc_port=fc_port, team="t", bus=member_config(bus_port), land_after=1.0
+        drone_id=2,
+        fc_port=fc_port,
+        team="t",
+        bus=member_config(bus_port),
+        land_after=1.0,
+        descent_rate=10.0,  # the fake flight controller does not move: a short descent
     )
     comp = Companion(cfg)
     stop = asyncio.Event()
@@ -80,9 +85,10 @@ async def _scenario() -> dict:
         out["filter"] = dict(comp.sp_filter.stats.dropped)
         out["restarts"] = comp.sp_filter.stats.restarts
         out["refused_older"] = comp.supervisor.refused_older
-        # setpoints stop: hold, then land
+        # setpoints stop: hold, lower (the payload), then land
         sp_task.cancel()
         assert await _wait(lambda: comp.supervisor.state is c.SupervisorState.HOLD, 1.5)
+        assert await _wait(lambda: comp.supervisor.state is c.SupervisorState.DESCEND, 1.5)
         assert await _wait(lambda: comp.supervisor.state is c.SupervisorState.LAND, 2.0)
         assert await _wait(lambda: fc.mode == 9, 1.0)
         out["hold_pos"] = tel[-1].pos

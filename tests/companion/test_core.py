@@ -12,12 +12,12 @@ from groundstation.companion.control import (
     attitude_target_quat,
 )
 from groundstation.companion.scheduler import Decimator, PeriodStats, RateScheduler, run_loop
-from groundstation.companion.supervisor import SetpointSupervisor
+from groundstation.companion.supervisor import Limits, SetpointSupervisor
 from groundstation.core.frames import GRAVITY, euler_ned_to_enu, quat_to_euler
 
 
-def test_supervisor_track_hold_land_and_resume():
-    s = SetpointSupervisor(stale_after=0.5, land_after=2.0)
+def test_supervisor_track_hold_descend_land_and_resume():
+    s = SetpointSupervisor(stale_after=0.5, land_after=2.0, descent_rate=1.0, land_height=0.3)
     assert s.reference(0.0) is None and s.state is SupervisorState.WAITING
     s.offer(Setpoint((1.0, 0.0, 1.8), (1.0, 0.0, 0.0), t=0.0), 0.0)
     r = s.reference(0.05)
@@ -30,12 +30,68 @@ def test_supervisor_track_hold_land_and_resume():
     assert s.state is SupervisorState.HOLD
     s.update(3.75)
     assert s.state is SupervisorState.HOLD
-    s.update(3.85)
-    assert s.state is SupervisorState.LAND and s.reference(4.0) is None
-    assert not s.offer(Setpoint((0.0, 0.0, 1.0), t=5.0), 5.0)  # LAND is latched
-    assert [st for _, st in s.transitions][-3:] == [
-        SupervisorState.TRACKING, SupervisorState.HOLD, SupervisorState.LAND
+    s.update(3.85)  # no cable felt: straight down to the landing height, then LAND
+    assert s.state is SupervisorState.DESCEND
+    r = s.reference(4.35)  # half-way up the 1 s ramp: z = 1.8 − ½·1·0.5², vz = −0.5
+    assert r.pos == pytest.approx((2.0, 0.0, 1.8 - 0.125)) and r.vel[2] == pytest.approx(-0.5)
+    assert s.reference(5.75).pos[2] == pytest.approx(1.8 - 1.4)  # 0.5 + 1.0·0.9 m down
+    assert not s.offer(Setpoint((0.0, 0.0, 1.0), t=5.0), 5.0)  # on its own now
+    assert s.reference(5.9) is None and s.state is SupervisorState.LAND  # at 0.3 m: LAND
+    assert [st for _, st in s.transitions][-4:] == [
+        SupervisorState.TRACKING, SupervisorState.HOLD, SupervisorState.DESCEND,
+        SupervisorState.LAND,
     ]  # fmt: skip
+
+
+def test_supervisor_lowers_the_payload_then_moves_clear_of_it():
+    """The cable pulls down and towards +x (the payload below and beside): once the pull falls
+    slack (the payload on the floor) the drone moves 0.6 m towards −x on a minimum-jerk path at
+    its altitude, then lands."""
+    s = SetpointSupervisor(stale_after=0.5, land_after=1.0, descent_rate=0.5, slack_for=0.5)
+    s.offer(Setpoint((0.0, 0.0, 2.0), t=0.0), 0.0)
+    t = 0.0
+    while s.state is not SupervisorState.DESCEND:
+        s.cable(t, (0.8, 0.0, -1.5))  # taut
+        s.reference(t)
+        t += 0.01
+    assert t == pytest.approx(1.51, abs=0.011)
+    t_desc = t
+    while t < t_desc + 2.0:  # still taut: keeps descending
+        s.cable(t, (0.8, 0.0, -1.5))
+        s.reference(t)
+        t += 0.01
+    assert s.state is SupervisorState.DESCEND
+    z_touch = s.reference(t).pos[2]
+    t_slack = t
+    while s.state is SupervisorState.DESCEND:
+        s.cable(t, (0.05, 0.0, -0.2))  # slack
+        s.reference(t)
+        t += 0.01
+    assert s.state is SupervisorState.CLEAR and t - t_slack == pytest.approx(0.5, abs=0.02)
+    t = s.transitions[-1][0]  # when CLEAR began
+    r0 = s.reference(t)
+    assert r0.pos[0] == pytest.approx(0.0, abs=1e-6) and r0.pos[2] < z_touch
+    T = 1.875 * 0.6 / 0.3
+    mid = s.reference(t + T / 2)
+    assert mid.pos[0] == pytest.approx(-0.3) and mid.vel[0] == pytest.approx(-0.3)  # peak speed
+    end = s.reference(t + T)
+    assert end.pos[0] == pytest.approx(-0.6) and end.pos[2] == pytest.approx(r0.pos[2])
+    assert s.reference(t + T + 0.6) is None and s.state is SupervisorState.LAND
+
+
+def test_supervisor_waiting_times_out_and_limits_refuse_setpoints():
+    s = SetpointSupervisor(
+        wait_after=3.0, limits=Limits((-1.0, -1.0, 0.0), (1.0, 1.0, 2.0), max_speed=1.0)
+    )
+    s.start(10.0)
+    assert s.update(12.9) is SupervisorState.WAITING
+    assert s.update(13.1) is SupervisorState.LAND  # control started, no station ever spoke
+    s.start(20.0)
+    assert not s.offer(Setpoint((1.5, 0.0, 1.0), t=1.0), 20.1)  # outside the fence (+0.1 m)
+    assert not s.offer(Setpoint((0.0, 0.0, 1.0), (2.0, 0.0, 0.0), t=1.0), 20.1)  # too fast
+    assert s.offer(Setpoint((1.05, 0.0, 1.0), (1.1, 0.0, 0.0), t=1.0), 20.2)  # within margins
+    assert s.refused == {"geofence": 1, "speed": 1}
+    assert s.update(30.0) is not SupervisorState.WAITING
 
 
 def test_supervisor_refuses_older_mission_time_and_explicit_hold():

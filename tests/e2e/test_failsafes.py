@@ -149,7 +149,10 @@ def _session(rig: Rig) -> tuple[AsyncBus, Station]:
     return bus, Station(bus, TEAM, [1])
 
 
-def test_setpoints_stop_companion_holds_then_lands(rig: Rig, procs: Procs):
+def test_setpoints_stop_companion_holds_lowers_then_lands(rig: Rig, procs: Procs):
+    """No station: hold after 0.5 s without setpoints, after 2 s of hold lower the payload at
+    0.3 m/s under the companion's own force control, move clear of it, then LAND."""
+
     async def go():
         bus, st = _session(rig)
         try:
@@ -160,22 +163,27 @@ def test_setpoints_stop_companion_holds_then_lands(rig: Rig, procs: Procs):
             assert await st.wait_for(lambda: "SETPOINT_STALE" in _codes(st), 2.0)
             t_stale = time.time_ns()
             assert await st.wait_for(lambda: "LANDING" in _codes(st), 5.0), _codes(st)
-            t_land = time.time_ns()
+            t_desc = time.time_ns()
             hold = _truth_since(st, w_stop)
-            hold = hold[hold[:, 0] <= t_land * 1e-9]
-            assert await st.wait_for(lambda: st.latest(1).custom_mode == LAND, 2.0)
+            hold = hold[hold[:, 0] <= t_desc * 1e-9]
+            assert await st.wait_for(lambda: st.latest(1).custom_mode == LAND, 15.0), _texts(st)
+            descent = _truth_since(st, t_desc)
+            descent = descent[descent[:, 3] > 0.35]  # the companion's own, down to 0.3 m
             assert await _landed(st, 20), _texts(st)
-            return (t_stale - w_stop) * 1e-9, (t_land - t_stale) * 1e-9, hold, st
+            return (t_stale - w_stop) * 1e-9, (t_desc - t_stale) * 1e-9, hold, descent, st
         finally:
             bus.close()
 
-    stale_after, land_after, hold, st = run_async(go(), 150)
+    stale_after, desc_after, hold, descent, st = run_async(go(), 150)
     err = np.linalg.norm(hold[:, 1:4] - HOLD[0], axis=1)
-    print(f"stale after {stale_after:.2f} s, LAND after {land_after:.2f} s of hold, "
-          f"hold error max {100 * err.max():.1f} cm")  # fmt: skip
+    vz = _fastest_descent(descent)
+    print(f"stale after {stale_after:.2f} s, descent after {desc_after:.2f} s of hold, "
+          f"hold error max {100 * err.max():.1f} cm, fastest descent {vz:.2f} m/s; "
+          f"{[t for t in _texts(st) if 'payload' in t or 'land' in t.lower()]}")  # fmt: skip
     assert 0.4 < stale_after < 1.0
-    assert 1.8 < land_after < 3.0
+    assert 1.8 < desc_after < 3.0
     assert err.max() < 0.10
+    assert vz > -0.45  # lowered at 0.3 m/s by the companion, not dropped
     assert st.truth_pos(1)[2] < 0.1
 
 
