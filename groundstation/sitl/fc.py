@@ -40,6 +40,8 @@ ARMABLE_MODES = {STABILIZE, ALT_HOLD, GUIDED, LOITER, GUIDED_NOGPS}
 
 NAV_TIMEOUT = 0.3
 """s: external navigation older than this is stale (EKF failsafe)."""
+MAX_NAV = 1e4
+"""m, m/s: the largest external navigation position or velocity taken (as position targets)."""
 MAX_STAMPED_DELAY = 0.3
 """s: an older stamped vision sample is refused (the estimator keeps 0.32 s of history)."""
 LAND_DETECT_TIME = 1.0
@@ -181,6 +183,12 @@ def _wrap(a: float) -> float:
 
 def _finite(*vals: float) -> bool:
     return all(math.isfinite(v) for v in vals)
+
+
+def _plausible(*vals: float) -> bool:
+    """Finite and within MAX_NAV: an external navigation sample beyond it is garbage (one such
+    sample made the estimate unpackable in GLOBAL_POSITION_INT and VFR_HUD)."""
+    return all(math.isfinite(v) and abs(v) <= MAX_NAV for v in vals)
 
 
 def _int_field(x: float, bits: int = 32, signed: bool = True) -> int:
@@ -639,7 +647,11 @@ class FlightController:
 
     def _on_att_pos_mocap(self, link: int, msg, now: float) -> list[Outgoing]:
         q = tuple(float(v) for v in msg.q)
-        if not _finite(msg.x, msg.y, msg.z, *q) or abs(math.fsum(v * v for v in q) - 1) > 0.1:
+        if (
+            not _plausible(msg.x, msg.y, msg.z)
+            or not _finite(*q)
+            or abs(math.fsum(v * v for v in q) - 1) > 0.1
+        ):
             self.counters.refused += 1
             return []
         yaw = euler_of_quat(quat_ned_to_enu(q))[2]
@@ -647,7 +659,7 @@ class FlightController:
         return []
 
     def _on_vision_position(self, link: int, msg, now: float) -> list[Outgoing]:
-        if not _finite(msg.x, msg.y, msg.z, msg.yaw):
+        if not _plausible(msg.x, msg.y, msg.z) or not _finite(msg.yaw):
             self.counters.refused += 1
             return []
         delay = None
@@ -666,8 +678,8 @@ class FlightController:
 
     def _on_odometry(self, link: int, msg, now: float) -> list[Outgoing]:
         q = tuple(float(v) for v in msg.q)
-        vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, *q)
-        if not _finite(*vals) or abs(math.fsum(v * v for v in q) - 1) > 0.1:
+        vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        if not _plausible(*vals) or not _finite(*q) or abs(math.fsum(v * v for v in q) - 1) > 0.1:
             self.counters.refused += 1
             return []
         qe = quat_ned_to_enu(q)

@@ -275,11 +275,22 @@ def test_sitl_decoder(budget: Budget) -> None:
 def test_absurd_navigation_and_origin_leave_the_streams_sendable() -> None:
     """Found by the fuzzer: one VISION_POSITION_ESTIMATE with z = 2 147 484 m (or x = 1e38, or
     an ATT_POS_MOCAP alike) made every later GLOBAL_POSITION_INT unpackable (int32 millimetres),
-    and SET_GPS_GLOBAL_ORIGIN took a latitude of 214.7°. Now the packed fields are clamped and an
-    origin off the globe is refused."""
+    one ODOMETRY with vx = vy = 3.4e38 (float32's largest) every VFR_HUD (the ground speed
+    overflows float32), and SET_GPS_GLOBAL_ORIGIN took a latitude of 214.7°. Now external
+    navigation beyond 10 km (or 10 km/s) and an origin off the globe are refused, and the packed
+    integer fields are clamped."""
     vision = M.MAVLink_vision_position_estimate_message
-    for msg in (vision(0, 0, 0, 2147484.0, 0, 0, 0), vision(0, 1e38, 0, 0, 0, 0, 0)):
-        check_messages(("nav", [(msg, 1, 0.5)]), Tally("regression"))
+    odometry = M.MAVLink_odometry_message(
+        0, 0, 0, 0, 0, 0, [0, 0, 0, 1], F32_MAX, F32_MAX, 0, 0, 0, 0, [0] * 21, [0] * 21, 0, 0, 0
+    )
+    for state, msg in [
+        ("nav", vision(0, 0, 0, 2147484.0, 0, 0, 0)),
+        ("nav", vision(0, 1e38, 0, 0, 0, 0, 0)),
+        ("boot", odometry),
+    ]:
+        check_messages((state, [(msg, 1, 0.5)]), Tally("regression"))
+    fc = copy.deepcopy(base_fc("boot")[0])
+    assert fc.handle(1, odometry, 1.0) == [] and fc.counters.refused == 1
     fc = copy.deepcopy(base_fc("nav")[0])
     origin = M.MAVLink_set_gps_global_origin_message(SYSID, 2**31 - 1, 2**31 - 1, 0)
     assert fc.handle(1, origin, 1.0) == [] and fc.counters.refused == 1
