@@ -3,6 +3,12 @@
 Transport-free (the Zenoh queryable in :mod:`groundstation.station.service` and the client's
 in-memory transport both call :meth:`StationApi.handle`), so the whole API is testable in fast
 time. Every failure becomes a Reply with an error code; nothing raises to the transport.
+
+Two kinds of verbs do their heavy work off the caller's loop: missions (:attr:`StationApi.SLOW`,
+parsed and validated ahead by :meth:`StationApi.prepare` on a worker thread) and decisions
+(:attr:`StationApi.DECISIONS`: :meth:`StationApi.begin` on the loop returns a
+:class:`PendingDecision` whose ``job.run()`` goes to a worker, then :meth:`StationApi.finish` on
+the loop). :meth:`StationApi.handle` does any verb in one call.
 """
 
 from __future__ import annotations
@@ -10,13 +16,22 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from pydantic import ValidationError
 
 from groundstation.bus import api
-from groundstation.station.model import StationModel
+from groundstation.station.model import DECISION_VERBS, DecisionJob, StationModel
 
 log = logging.getLogger("groundstation.station")
+
+
+@dataclass
+class PendingDecision:
+    """A decision request between :meth:`StationApi.begin` and :meth:`StationApi.finish`."""
+
+    verb: api.Verb
+    job: DecisionJob
 
 
 class StationApi:
@@ -50,18 +65,65 @@ class StationApi:
         except Exception:  # handle() reports every problem with its code
             return
 
+    DECISIONS = DECISION_VERBS
+    """Verbs that run the formation planner (1 ms for 3 drones, tens of ms for 30): the shell
+    calls :meth:`begin` on its loop, ``job.run()`` on a worker, then :meth:`finish`."""
+
     def handle(self, verb: str, payload: bytes) -> bytes:
         """One request (the verb's request model as JSON; empty means defaults)."""
         return self.reply(verb, payload).model_dump_json().encode()
 
     def reply(self, verb: str, payload: bytes) -> api.Reply:
         self.calls += 1
-        rep = self._reply(verb, payload)
+        return self._count(self._reply(verb, payload))
+
+    def _count(self, rep: api.Reply) -> api.Reply:
         if not rep.ok and rep.error is not None:
             self.errors[rep.error.code] = self.errors.get(rep.error.code, 0) + 1
         return rep
 
+    def begin(self, verb: str, payload: bytes) -> bytes | PendingDecision:
+        """A decision verb's first step, on the loop: the reply at once (a malformed request, a
+        refusal by the state), or the job to compute off the loop and pass to :meth:`finish`."""
+        self.calls += 1
+        got = self._parse(verb, payload)
+        if isinstance(got, api.Reply):
+            return self._count(got).model_dump_json().encode()
+        v, req = got
+        if v not in self.DECISIONS:
+            return self._count(self._run(v, req)).model_dump_json().encode()
+        try:
+            return PendingDecision(v, self.model.begin(v, req, self.clock()))
+        except api.ApiError as e:
+            rep = api.Reply(ok=False, error=e.info)
+        except Exception as e:
+            rep = self._internal(v.value, e)
+        return self._count(rep).model_dump_json().encode()
+
+    def finish(self, pending: PendingDecision) -> bytes:
+        """A decision verb's last step, on the loop, once ``pending.job.run()`` has returned."""
+        try:
+            rep = api.ok(self.model.finish(pending.job, self.clock()))
+        except api.ApiError as e:
+            rep = api.Reply(ok=False, error=e.info)
+        except Exception as e:
+            rep = self._internal(pending.verb.value, e)
+        return self._count(rep).model_dump_json().encode()
+
+    @staticmethod
+    def _internal(verb: str, e: Exception) -> api.Reply:
+        """A bug must answer, not hang the caller until its timeout."""
+        log.error("%s failed", verb, exc_info=e)
+        return api.error("internal", f"{verb}: internal error: {type(e).__name__}: {e}")
+
     def _reply(self, verb: str, payload: bytes) -> api.Reply:
+        got = self._parse(verb, payload)
+        if isinstance(got, api.Reply):
+            return got
+        return self._run(*got)
+
+    def _parse(self, verb: str, payload: bytes) -> api.Reply | tuple[api.Verb, api.Request]:
+        """The verb and its request model, or the error reply."""
         try:
             v = api.Verb(verb)
         except ValueError:
@@ -91,11 +153,13 @@ class StationApi:
                 f"{'.'.join(map(str, er['loc'])) or '(request)'}: {er['msg']}" for er in e.errors()
             ]
             return api.error("bad_request", f"{verb}: invalid request", reasons)
+        return v, req
+
+    def _run(self, v: api.Verb, req: api.Request) -> api.Reply:
         try:
             result = self.model.request(v, req, self.clock())
         except api.ApiError as e:
             return api.Reply(ok=False, error=e.info)
-        except Exception as e:  # a bug must answer, not hang the caller until its timeout
-            log.exception("%s failed", verb)
-            return api.error("internal", f"{verb}: internal error: {type(e).__name__}: {e}")
+        except Exception as e:
+            return self._internal(v.value, e)
         return api.ok(result)

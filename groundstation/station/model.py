@@ -20,6 +20,7 @@ The flight procedures (each a :class:`Sequence` of command batches and waits, ru
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import math
@@ -46,6 +47,12 @@ FORCE_DISARM = 21196.0
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight (motors off at once)."""
 EVENTS_KEPT = 5000
 DECISIONS_KEPT = 200
+DECISION_VERBS = frozenset({api.Verb.REQUEST_FORMATION, api.Verb.APPLY_FORMATION, api.Verb.GOTO})
+"""Verbs that run the FormationPlanner: :meth:`StationModel.begin` / :class:`DecisionJob` /
+:meth:`StationModel.finish`, so the shell can compute them off its loop."""
+DECISION_LATE_S = 0.5
+"""s: a blend is committed from the time it was checked at; a check that finished later than
+this (a starved worker) is refused rather than applied (the team would jump into the blend)."""
 
 
 class Outbox(Protocol):
@@ -54,6 +61,55 @@ class Outbox(Protocol):
     def send_command(self, drone: int, seq: int, command: c.Command) -> None: ...
     def emit(self, event: api.StationEvent) -> None: ...
     def decision(self, decision: api.Decision) -> None: ...
+
+
+@dataclass
+class DecisionJob:
+    """One formation or goto check between :meth:`StationModel.begin` and
+    :meth:`StationModel.finish`.
+
+    ``begin`` (on the loop) refuses what the state does not allow and takes a snapshot of the live
+    reference and the planner, which ``compute`` closes over; :meth:`run` may then be called on
+    any thread, since it reads only that snapshot (and the mission's immutable plan and
+    parameters); ``finish`` (on the loop again) checks ``guard`` and that the reference is still
+    at ``version``, then records the verdict and commits it when asked. A job whose reference
+    changed meanwhile (a formation committed, a goto applied, a pause or resume) is refused
+    with code ``conflict``: "ask again"."""
+
+    verb: api.Verb
+    now: float
+    """Station time at begin."""
+    live: Any
+    """The model's LiveReference at begin (a new mission or a reset replaces it)."""
+    version: tuple
+    compute: Callable[[], Any] | None
+    """The planner's check on the snapshot (None: nothing to compute, e.g. a scheduled apply)."""
+    finish: Callable[[DecisionJob, float], api.Decision]
+    guard: Callable[[float], object]
+    """Raises :class:`ApiError` when the state no longer allows the decision."""
+    result: Any = None
+    error: BaseException | None = None
+    elapsed: float = 0.0
+    """s the computation took (its thread's wall time)."""
+    done: bool = False
+
+    def run(self) -> None:
+        """Compute the verdict (thread-safe; an exception is kept for ``finish`` to raise)."""
+        t0 = time.perf_counter()
+        try:
+            if self.compute is not None:
+                self.result = self.compute()
+        except Exception as e:
+            self.error = e
+        self.elapsed = time.perf_counter() - t0
+        self.done = True
+
+
+class JobRunner(Protocol):
+    """Where the model's own decisions (scheduled applies, from :meth:`StationModel.tick`) are
+    computed: the shell runs ``job.run()`` off its loop, then ``done(job, now)`` on it."""
+
+    def submit(self, job: DecisionJob, done: Callable[[DecisionJob, float], None]) -> None: ...
 
 
 @dataclass
@@ -257,6 +313,9 @@ class StationModel:
         self.registry = Registry([])
         self.live: LiveReference | None = None
         self.planner = None
+        self._planning: tuple[Any, Any] | None = None
+        self.runner: JobRunner | None = None
+        """Computes scheduled applies off the loop; None: at once, in :meth:`tick`."""
         self.streaming = False
         self.seq: Sequence | None = None
         self.preflight_report: api.PreflightReport | None = None
@@ -320,6 +379,7 @@ class StationModel:
         self.registry = Registry(list(m.model.ids), self.cfg.preflight.ext_nav_tolerance)
         self.live = LiveReference(m.plan)
         self._team_params = m.model.team_params()
+        self._planning = None
         self.planner = None
         self.preflight_report = None
         self.emit(
@@ -780,6 +840,11 @@ class StationModel:
         return self._transition(self._fire(Ev.RESET, now, req.reason or "reset"))
 
     # --- formation and leader moves -------------------------------------------------------------
+    #
+    # A decision is three steps (see DecisionJob): begin on the loop (the cheap checks, and a
+    # snapshot of the reference and the planner), compute anywhere (the planner's check of the
+    # blend, 1 ms for 3 drones, tens of ms for 30), finish on the loop (the state checked again,
+    # the verdict recorded and, when asked, committed). request() runs the three in a row.
 
     def _planner(self, now: float):
         """The planner holding the live formation once one is committed, else a fresh one over
@@ -789,21 +854,62 @@ class StationModel:
 
     def _new_planner(self, now: float):
         from groundstation.core.planning.live import FormationPlanner
-        from groundstation.mission.validate import safety_limits
 
         assert self.mission is not None and self.live is not None
         m = self.mission.model
         g, _, _ = self.live.gammas(self.mission_time(now))
+        env, limits = self._planning_inputs()
         return FormationPlanner(
-            m.team_params(),
-            m.environment(),
+            self._team_params,
+            env,
             g,
-            safety_limits(m),
+            limits,
             m.leader_index,
             list(m.ids),
             leader_ref=self.live.leader,
             settle_s=1.0,
         )
+
+    def _planning_inputs(self) -> tuple[Any, Any]:
+        """The mission's environment and safety limits (built once per mission)."""
+        if self._planning is None:
+            from groundstation.mission.validate import safety_limits
+
+            assert self.mission is not None
+            m = self.mission.model
+            self._planning = (m.environment(), safety_limits(m))
+        return self._planning
+
+    def _snapshot(self, now: float) -> tuple[LiveReference, Any]:
+        """A copy of the live reference and of the planner to check against, which the loop's
+        later changes do not reach (the planner's leader is the copy's)."""
+        assert self.live is not None
+        live = self.live.snapshot()
+        planner = copy.copy(self._planner(now))  # commit() replaces its arrays, never edits them
+        planner.set_leader(ref=live.leader)
+        return live, planner
+
+    def _job(
+        self,
+        verb: api.Verb,
+        now: float,
+        compute: Callable[[], Any] | None,
+        finish: Callable[[DecisionJob, float], api.Decision],
+        guard: Callable[[float], object],
+    ) -> DecisionJob:
+        assert self.live is not None
+        return DecisionJob(verb, now, self.live, self.live.version(), compute, finish, guard)
+
+    def _unchanged(self, job: DecisionJob, now: float) -> None:
+        """Finishing on the loop: the state the check assumed still holds (``job.guard``, which
+        refuses with the state's own reason), and nothing changed the reference meanwhile."""
+        job.guard(now)
+        if job.live is not self.live or job.version != self.live.version():
+            raise refused(
+                f"the formation changed while this was checked ({1e3 * job.elapsed:.0f} ms): "
+                "ask again",
+                code="conflict",
+            )
 
     def _flying_check(self, what: str, now: float) -> float:
         if self.machine.state not in (TeamState.FLYING, TeamState.PAUSED) or self.seq is not None:
@@ -860,28 +966,82 @@ class StationModel:
         )
         return out
 
+    def begin(self, verb: api.Verb, req: api.Request, now: float) -> DecisionJob:
+        """The loop's first step of a decision verb (:data:`DECISION_VERBS`): its checks of the
+        state (refusals raise :class:`ApiError` at once) and a job to compute off the loop."""
+        if verb not in DECISION_VERBS:
+            raise ValueError(f"{verb.value} is not a decision verb")
+        return getattr(self, f"_begin_{verb.value}")(req, now)
+
+    def finish(self, job: DecisionJob, now: float) -> api.Decision:
+        """The loop's last step: the verdict of a computed job (or the refusal that the state
+        changed meanwhile), recorded and, when asked, committed."""
+        if not job.done:
+            raise RuntimeError("finish() before the job ran")
+        if job.error is not None:
+            raise job.error
+        return job.finish(job, now)
+
+    def _decide(self, job: DecisionJob, now: float) -> api.Decision:
+        """All three steps at once (fast-time tests, the in-memory transport)."""
+        job.run()
+        return self.finish(job, now)
+
     def _api_request_formation(self, req: api.FormationRequest, now: float) -> api.Decision:
-        t = self._flying_check("a formation change", now)
-        planner = self._planner(now)
+        return self._decide(self._begin_request_formation(req, now), now)
+
+    def _api_apply_formation(self, req: api.ApplyFormation, now: float) -> api.Decision:
+        return self._decide(self._begin_apply_formation(req, now), now)
+
+    def _api_goto(self, req: api.Goto, now: float) -> api.Decision:
+        return self._decide(self._begin_goto(req, now), now)
+
+    def _begin_request_formation(self, req: api.FormationRequest, now: float) -> DecisionJob:
+        what = "a formation change"
+        t = self._flying_check(what, now)
+        _, planner = self._snapshot(now)
         gammas = {int(k): v for k, v in req.gammas.items()}
-        t_cpu = time.perf_counter()
-        dec = planner.request(t, gammas, req.blend)
-        elapsed = time.perf_counter() - t_cpu
-        applied = False
-        if dec.accepted and req.apply:
-            self._commit(planner, dec)
-            applied = True
-        out = self._decision("formation", dec, now, elapsed, applied)
-        self._decision_args[out.id] = (gammas, req.blend)
-        return out
+        blend = req.blend
+
+        def finish(job: DecisionJob, now: float) -> api.Decision:
+            self._unchanged(job, now)
+            dec = job.result
+            applied = False
+            if dec.accepted and req.apply:
+                self._late_check(dec, now)
+                self._commit(planner, dec)
+                applied = True
+            out = self._decision("formation", dec, now, job.elapsed, applied)
+            self._decision_args[out.id] = (gammas, blend)
+            return out
+
+        return self._job(
+            api.Verb.REQUEST_FORMATION,
+            now,
+            lambda: planner.request(t, gammas, blend),
+            finish,
+            lambda now: self._flying_check(what, now),
+        )
+
+    def _late_check(self, dec, now: float) -> None:
+        """A blend is committed as checked, from its start time: refuse one whose check took so
+        long (a starved worker) that the team would jump into the middle of it."""
+        late = self.mission_time(now) - dec.t_start
+        if late > DECISION_LATE_S:
+            raise refused(
+                f"the check took {late:.2f} s (more than {DECISION_LATE_S} s): the blend it "
+                "checked has already begun; ask again",
+                code="conflict",
+            )
 
     def _commit(self, planner, dec) -> None:
         assert self.live is not None
+        planner.set_leader(ref=self.live.leader)  # the live reference, not a check's snapshot
         planner.commit(dec)
         self.planner = planner
         self.live.override_gammas(planner.gammas_at)
 
-    def _api_apply_formation(self, req: api.ApplyFormation, now: float) -> api.Decision:
+    def _begin_apply_formation(self, req: api.ApplyFormation, now: float) -> DecisionJob:
         d = self.decisions.get(req.decision)
         if d is None or req.decision not in self._decision_args:
             raise refused(
@@ -898,38 +1058,57 @@ class StationModel:
                 raise refused(f"apply time {req.at:.2f} s is more than 60 s ahead (now {t:.2f})")
             self._scheduled.append((req.at, d.id))
             self.emit(6, "decision", f"decision {d.id} scheduled for t={req.at:.2f} s", now)
-            return d
-        return self._apply_now(d.id, now)
-
-    def _apply_now(self, decision_id: int, now: float) -> api.Decision:
-        gammas, blend = self._decision_args[decision_id]
-        t = self._flying_check("applying a formation", now)
-        planner = self._planner(now)
-        t_cpu = time.perf_counter()
-        dec = planner.request(t, gammas, blend)
-        elapsed = time.perf_counter() - t_cpu
-        if not dec.accepted:
-            self._decision("formation", dec, now, elapsed, False)
-            raise refused(
-                f"decision {decision_id} no longer passes its checks at t={t:.2f} s",
-                list(dec.reasons),
+            return self._job(
+                api.Verb.APPLY_FORMATION, now, None, lambda job, now: d, lambda now: None
             )
-        self._commit(planner, dec)
-        self.decisions[decision_id] = self.decisions[decision_id].model_copy(
-            update={"applied": True}
-        )
-        return self._decision("formation", dec, now, elapsed, True)
+        return self._begin_apply(d.id, now)
 
-    def _api_goto(self, req: api.Goto, now: float) -> api.Decision:
+    def _begin_apply(self, decision_id: int, now: float) -> DecisionJob:
+        """Applying decision ``decision_id`` now: its request checked again at this time."""
+        what = "applying a formation"
+        gammas, blend = self._decision_args[decision_id]
+        t = self._flying_check(what, now)
+        _, planner = self._snapshot(now)
+
+        def finish(job: DecisionJob, now: float) -> api.Decision:
+            self._unchanged(job, now)
+            d = self.decisions.get(decision_id)
+            if d is not None and d.applied:
+                raise refused(f"decision {decision_id} is already applied")
+            dec = job.result
+            if not dec.accepted:
+                self._decision("formation", dec, now, job.elapsed, False)
+                raise refused(
+                    f"decision {decision_id} no longer passes its checks at t={t:.2f} s",
+                    list(dec.reasons),
+                )
+            self._late_check(dec, now)
+            self._commit(planner, dec)
+            if d is not None:
+                self.decisions[decision_id] = d.model_copy(update={"applied": True})
+            return self._decision("formation", dec, now, job.elapsed, True)
+
+        return self._job(
+            api.Verb.APPLY_FORMATION,
+            now,
+            lambda: planner.request(t, gammas, blend),
+            finish,
+            lambda now: self._flying_check(what, now),
+        )
+
+    def _paused_check(self, now: float) -> None:
         if self.machine.state is not TeamState.PAUSED or self.seq is not None:
             raise refused(
                 f"goto moves the leader while the plan holds: pause first (now "
                 f"{self.machine.state.value})"
             )
+
+    def _begin_goto(self, req: api.Goto, now: float) -> DecisionJob:
+        self._paused_check(now)
         assert self.live is not None and self.mission is not None
         t = self.mission_time(now)
-        live = self.live
-        tau = live.plan_time(self.mission_time(now))
+        live, planner = self._snapshot(now)
+        tau = live.plan_time(t)
         leader_plan = self.mission.plan.leader_many([tau])[0][0]
         target = np.asarray(req.target, dtype=float)
         cur = live.leader(np.array([t]))[0][0]
@@ -947,19 +1126,42 @@ class StationModel:
             bp, bv, ba = blend.at(ts)
             return p - o + bp, v - ov + bv, a - oa + ba
 
-        planner = self._planner(now)
-        saved = planner.leader_ref
         planner.set_leader(ref=candidate)
-        t_cpu = time.perf_counter()
+
+        def finish(job: DecisionJob, now: float) -> api.Decision:
+            self._unchanged(job, now)
+            dec = job.result
+            applied = bool(dec.accepted and req.apply)
+            if applied:
+                assert self.live is not None
+                self._late_check(dec, now)
+                self.live.set_offset(blend)
+            return self._decision("goto", dec, now, job.elapsed, applied, target)
+
+        return self._job(
+            api.Verb.GOTO, now, lambda: planner.request(t, {}, T), finish, self._paused_check
+        )
+
+    def _apply_scheduled(self, decision_id: int, now: float) -> None:
+        """A scheduled apply is due (from :meth:`tick`): checked off the loop by ``runner``
+        when there is one, else at once; a refusal is an event."""
+
+        def done(job: DecisionJob, now: float) -> None:
+            try:
+                self.finish(job, now)
+            except ApiError as e:
+                self.emit(3, "decision", f"scheduled decision {decision_id} not applied: {e}", now)
+
         try:
-            dec = planner.request(t, {}, T)
-        finally:
-            planner.set_leader(ref=saved)
-        elapsed = time.perf_counter() - t_cpu
-        applied = bool(dec.accepted and req.apply)
-        if applied:
-            live.set_offset(blend)
-        return self._decision("goto", dec, now, elapsed, applied, target)
+            job = self._begin_apply(decision_id, now)
+        except ApiError as e:
+            self.emit(3, "decision", f"scheduled decision {decision_id} not applied: {e}", now)
+            return
+        if self.runner is None:
+            job.run()
+            done(job, now)
+        else:
+            self.runner.submit(job, done)
 
     # --- periodic -------------------------------------------------------------------------------
 
@@ -977,10 +1179,7 @@ class StationModel:
         for at, did in list(self._scheduled):
             if self.mission_time(now) >= at:
                 self._scheduled.remove((at, did))
-                try:
-                    self._apply_now(did, now)
-                except ApiError as e:
-                    self.emit(3, "decision", f"scheduled decision {did} not applied: {e}", now)
+                self._apply_scheduled(did, now)
         self._plan_progress(now)
         self._check_disarmed(now)
 

@@ -17,6 +17,7 @@ With time warping, d/dt L(τ) = s L'(τ) and d²/dt² L(τ) = s² L''(τ) + ṡ 
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,6 +124,23 @@ class LiveReference:
         self.gamma_live = gamma_live
         self._offset: Blend3 | None = None
         self._offset_end = np.zeros(3)
+        self.rev = 0
+        """Counts the operator's changes (:meth:`override_gammas`, :meth:`set_offset`); with
+        :attr:`clock`'s fields it tells whether the reference changed (:meth:`version`)."""
+
+    def snapshot(self) -> LiveReference:
+        """A copy that later changes of this one do not reach (its own clock; the plan, the
+        blends and the γ source are never modified in place, so they are shared): what a
+        formation check on a worker thread reads while the loop goes on."""
+        snap = copy.copy(self)
+        snap.clock = copy.copy(self.clock)
+        return snap
+
+    def version(self) -> tuple[int, float, float, float, float, float]:
+        """Equal before and after a stretch of time iff nothing changed the reference: no
+        formation committed, no goto offset set, no pause, resume or plan-clock jump."""
+        c = self.clock
+        return (self.rev, c.tau0, c.t0, c.s0, c.s1, c.ramp)
 
     # --- pieces ----------------------------------------------------------------------------------
 
@@ -166,6 +184,7 @@ class LiveReference:
     def override_gammas(self, gamma_live) -> None:
         """From now on Γ comes from ``gamma_live`` (ts → (γ, γ̇, γ̈)), not the plan."""
         self.gamma_live = gamma_live
+        self.rev += 1
 
     def offset_blend(self, t: float, target_offset: Array, duration: float) -> Blend3:
         """The blend δ(t) → ``target_offset`` over ``duration`` (not applied)."""
@@ -175,6 +194,7 @@ class LiveReference:
     def set_offset(self, blend: Blend3) -> None:
         self._offset = blend
         self._offset_end = blend.at(np.array([blend.t0 + blend.T]))[0][0]
+        self.rev += 1
 
     # --- sampling --------------------------------------------------------------------------------
 

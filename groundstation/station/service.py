@@ -9,6 +9,10 @@ One process beside the mocap system. It
   drone's pose to its companion on ``gs/<team>/drone/<id>/pose`` at once, the mocap's
   measurement time carried in the stamp;
 - serves the API (:mod:`groundstation.bus.api`) as Zenoh queryables, answering on the loop;
+  the formation planner's checks (request_formation, apply_formation, goto and scheduled
+  applies) run on a worker thread from a snapshot the loop took, and are finished on the loop
+  (:class:`~groundstation.station.model.DecisionJob`), so poses are booked and setpoints
+  stream while a 30-drone check runs;
 - ticks the model and streams setpoints at 50 Hz on absolute deadlines, and publishes the state
   streams (status, drones, poses, events, decisions).
 
@@ -21,6 +25,9 @@ tick runs the setpoint ticks due up to it (on the 50 Hz grid of simulated time) 
 acknowledged on ``gs/<team>/sim/ack`` with the mission time, which the SITL waits for. Bus stamps
 are simulated time (poses: the mocap's measurement time), and poses and setpoints go reliably:
 the SITL waits for them, so a dropped one would stall it, and nothing is stale in lockstep.
+While a decision is computed the newest clock tick is held (neither run nor acknowledged) until
+it is finished, so in simulated time a decision takes no time, as when it ran on the loop, and
+the loop still answers the API meanwhile.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import logging
 import time
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,8 +48,14 @@ import numpy as np
 from groundstation.bus import api, keys
 from groundstation.bus import codec as c
 from groundstation.bus.session import AsyncBus, BusConfig, hub_config
-from groundstation.station.handler import StationApi
-from groundstation.station.model import Mission, StationConfig, StationModel, accept_mission
+from groundstation.station.handler import PendingDecision, StationApi
+from groundstation.station.model import (
+    DecisionJob,
+    Mission,
+    StationConfig,
+    StationModel,
+    accept_mission,
+)
 
 log = logging.getLogger("groundstation.station")
 events_log = logging.getLogger("groundstation.station.events")
@@ -53,6 +67,8 @@ SETPOINT_HZ = 50.0
 STATUS_HZ = 5.0
 DRONES_HZ = 10.0
 POSES_HZ = 30.0
+DECISIONS_QUEUED = 8
+"""Decisions waiting for or on the worker at most; more are refused with code ``busy``."""
 
 
 @dataclass
@@ -108,6 +124,11 @@ class ServiceStats:
     setpoint_ticks: int = 0
     setpoint_skipped: int = 0
     api_time: deque[float] = field(default_factory=lambda: deque(maxlen=5000))
+    """s each API call spent on the loop (a decision: its begin and finish, not the check)."""
+    decision_time: deque[float] = field(default_factory=lambda: deque(maxlen=5000))
+    """s each decision's check took on the worker."""
+    decisions_busy: int = 0
+    """Decisions refused because :data:`DECISIONS_QUEUED` were already waiting."""
     clock_ticks: int = 0
     clock_backwards: int = 0
     """Lockstep clock ticks older than the last one (a restarted SITL), ignored."""
@@ -134,6 +155,16 @@ class _BusOutbox:
     def decision(self, decision: api.Decision) -> None:
         self.svc._publish_json(api.Stream.DECISIONS, decision, reliable=True)
         self.svc._status_dirty = True
+
+
+class _WorkerRunner:
+    """The model's :class:`~groundstation.station.model.JobRunner`: the service's worker."""
+
+    def __init__(self, svc: StationService) -> None:
+        self.svc = svc
+
+    def submit(self, job: DecisionJob, done: Any) -> None:
+        self.svc._compute(job, done)
 
 
 class StationService:
@@ -174,6 +205,11 @@ class StationService:
         self._mocap_thread: Any = None
         self._ids: frozenset[int] = frozenset()
         self._last_state = None
+        self._decisions: ThreadPoolExecutor | None = None
+        self._computing = 0
+        """Decisions submitted to the worker and not finished yet."""
+        self._held_clock: float | None = None
+        """Lockstep: the newest clock tick, held while a decision is computed."""
         self.ready = asyncio.Event()
 
     # --- publishing -----------------------------------------------------------------------------
@@ -232,8 +268,12 @@ class StationService:
         self._to_loop(self._on_clock, t)
 
     def _on_clock(self, t: float) -> None:
-        """The loop: run the setpoint ticks due up to simulated time ``t``, then acknowledge it."""
+        """The loop: run the setpoint ticks due up to simulated time ``t``, then acknowledge it
+        (held while a decision is computed: :meth:`_release_clock` runs it)."""
         self.stats.clock_ticks += 1
+        if self._computing:
+            self._held_clock = t if self._held_clock is None else max(self._held_clock, t)
+            return
         if self.model is None:
             if self._first_clock is not None:
                 self._first_clock.set()
@@ -242,9 +282,18 @@ class StationService:
         while self._next_tick <= t + 1e-9:
             self._tick(self._next_tick)
             self._next_tick += period
+            if self._computing:  # the tick began a scheduled apply: the rest waits for it
+                self._held_clock = t
+                return
         mission_ns = max(round(self.model.mission_time(t) * 1e9), 0)
         ack = self._ack_stamper.encode(c.SimTime(round(t * 1e9), mission_ns))
         self.bus.publish(keys.sim_ack_key(self.team), ack, reliable=True)
+
+    def _release_clock(self) -> None:
+        if self._computing == 0 and self._held_clock is not None:
+            t, self._held_clock = self._held_clock, None
+            self.stats.clock_ticks -= 1  # counted once, when it arrived
+            self._on_clock(t)
 
     async def _await_first_clock(self) -> None:
         """Lockstep: subscribe to the simulation's clock and wait for its first tick."""
@@ -295,6 +344,8 @@ class StationService:
         try:
             if verb in StationApi.SLOW:
                 asyncio.run_coroutine_threadsafe(self._answer_slow(query, key, payload), self._loop)
+            elif verb in StationApi.DECISIONS:
+                self._loop.call_soon_threadsafe(self._answer_decision, query, key, payload)
             else:
                 self._loop.call_soon_threadsafe(self._answer, query, key, payload)
         except RuntimeError:  # loop closed
@@ -305,6 +356,71 @@ class StationService:
         poses and streaming setpoints), then the request runs on the loop as any other."""
         await asyncio.to_thread(self.api.prepare, key.rsplit("/", 1)[-1], payload)
         self._answer(query, key, payload)
+
+    def _answer_decision(self, query: Any, key: str, payload: bytes) -> None:
+        """The loop: the decision's checks of the state and its snapshot, the planner on the
+        worker, then the verdict finished and answered on the loop."""
+        t0 = time.perf_counter()
+        verb = key.rsplit("/", 1)[-1]
+        try:
+            if self._computing >= DECISIONS_QUEUED:
+                self.stats.decisions_busy += 1
+                rep = api.error(
+                    "busy",
+                    f"{verb}: {self._computing} decisions are being checked; ask again",
+                )
+                got: bytes | PendingDecision = rep.model_dump_json().encode()
+            else:
+                got = self.api.begin(verb, payload)
+        except Exception:
+            log.exception("cannot answer %s", key)
+            query.drop()
+            return
+        if isinstance(got, bytes):
+            self._reply(query, key, got, t0)
+            return
+        self.stats.api_time.append(time.perf_counter() - t0)
+
+        def done(job: DecisionJob, now: float) -> None:
+            t1 = time.perf_counter()
+            try:
+                data = self.api.finish(got)
+            except Exception:
+                log.exception("cannot answer %s", key)
+                query.drop()
+                return
+            self._reply(query, key, data, t1)
+
+        self._compute(got.job, done)
+
+    def _compute(self, job: DecisionJob, done: Any) -> None:
+        """The loop: ``job.run()`` on the decisions' worker thread, then ``done(job, now)`` on
+        the loop (in lockstep the clock is held meanwhile)."""
+        if self._decisions is None:
+            self._decisions = ThreadPoolExecutor(1, thread_name_prefix="decisions")
+        self._computing += 1
+        fut = self._loop.run_in_executor(self._decisions, job.run)
+
+        def finished(_: Any) -> None:
+            self._computing -= 1
+            self.stats.decision_time.append(job.elapsed)
+            try:
+                done(job, self.clock())
+            finally:
+                self._status_dirty = True
+                self._release_clock()
+
+        fut.add_done_callback(finished)
+
+    def _reply(self, query: Any, key: str, data: bytes, t0: float) -> None:
+        try:
+            query.reply(key, data)
+        except Exception:
+            log.exception("cannot answer %s", key)
+        finally:
+            query.drop()
+        self.stats.api_time.append(time.perf_counter() - t0)
+        self._status_dirty = True
 
     def _answer(self, query: Any, key: str, payload: bytes) -> None:
         t0 = time.perf_counter()
@@ -534,6 +650,7 @@ class StationService:
             wall=lambda: self._real_wall_ns() * 1e-9,
         )
         self.api = StationApi(self.model, self.clock)
+        self.model.runner = _WorkerRunner(self)
         self._ids = frozenset(self.model.ids)
         t = self.team
         for kind, fn in (
@@ -574,6 +691,8 @@ class StationService:
             self._stop_mocap()
             if self._queryable is not None:
                 self._queryable.undeclare()
+            if self._decisions is not None:
+                self._decisions.shutdown(wait=False, cancel_futures=True)
             self.bus.close()
 
 

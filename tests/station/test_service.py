@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import threading
 import time
 
 import pytest
@@ -108,3 +109,166 @@ def test_natnet_in_poses_out_health_and_api() -> None:
         f"pose in → out inside the station: p50 {1e6 * lat[len(lat) // 2]:.0f} µs, "
         f"p99 {1e6 * lat[int(0.99 * len(lat))]:.0f} µs over {len(lat)}"
     )
+
+
+def test_the_loop_streams_and_books_poses_while_a_decision_is_checked(monkeypatch) -> None:
+    """A formation check that takes 0.8 s (a slow planner, injected) runs on the decisions'
+    worker: meanwhile the loop ticks at 50 Hz, books every NatNet frame's poses and answers
+    status() at once; the decision then arrives with its verdict."""
+    from groundstation.core.planning.live import FormationPlanner
+    from groundstation.station.model import StationModel
+
+    slow = 0.8
+    threads: list[str] = []
+    real = FormationPlanner.request
+
+    def request(self, *a, **kw):
+        threads.append(threading.current_thread().name)
+        time.sleep(slow)
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(FormationPlanner, "request", request)
+    # the team on the ground, taken for flying: the decision verbs are served
+    monkeypatch.setattr(StationModel, "_flying_check", lambda self, what, now: now - self.t0)
+    bus_port, natnet_port = free_tcp_port(), free_base_port(1)
+    cfg = ServiceConfig(
+        station=StationConfig(team="dec"),
+        bus=hub_config(bus_port),
+        mocap=f"natnet:{natnet_port}",
+        mocap_map=MocapMap(payload=None),
+        mocap_rate_hz=RATE,
+    )
+    svc = StationService(cfg, MISSION)
+
+    async def frames(stop: asyncio.Event) -> None:
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        t0, k = time.monotonic(), 0
+        try:
+            while not stop.is_set():
+                tx.sendto(_frame(k, {1: 0.06, 2: 0.06, 3: 0.06}), ("127.0.0.1", natnet_port))
+                k += 1
+                await _until(t0 + k / RATE)
+        finally:
+            tx.close()
+
+    async def lag(stop: asyncio.Event, out: list[float]) -> None:
+        """How late the loop wakes a 5 ms sleeper."""
+        while not stop.is_set():
+            t = time.monotonic()
+            await asyncio.sleep(0.005)
+            out.append(time.monotonic() - t - 0.005)
+
+    async def main():
+        stop = asyncio.Event()
+        task = asyncio.create_task(svc.run(stop))
+        await asyncio.wait_for(svc.ready.wait(), 20)
+        halt = asyncio.Event()
+        feeder = asyncio.create_task(frames(halt))
+        try:
+            async with connect(f"tcp/127.0.0.1:{bus_port}", "dec") as gs:
+                await gs.status()
+                await asyncio.sleep(0.5)
+                lags: list[float] = []
+                probe = asyncio.create_task(lag(halt, lags))
+                ticks0, mocap0 = svc.stats.setpoint_ticks, svc.model.registry[2].t_mocap
+                t0 = time.monotonic()
+                ask = asyncio.create_task(
+                    gs.request_formation({2: (1.65, 0.95, 0.0)}, blend=5.0, apply=False)
+                )
+                rtts, booked = [], []
+                while not ask.done():
+                    t1 = time.monotonic()
+                    await gs.status()
+                    rtts.append(time.monotonic() - t1)
+                    booked.append(svc.model.registry[2].t_mocap)
+                    await asyncio.sleep(0.05)
+                wall = time.monotonic() - t0
+                dec = ask.result()
+                ticks = svc.stats.setpoint_ticks - ticks0
+                halt.set()
+                await probe
+                return dec, wall, ticks, rtts, [mocap0, *booked], lags
+        finally:
+            halt.set()
+            await feeder
+            stop.set()
+            await asyncio.wait_for(task, 10)
+
+    dec, wall, ticks, rtts, booked, lags = asyncio.run(asyncio.wait_for(main(), 50))
+    assert threads and all(n.startswith("decisions") for n in threads), threads
+    assert dec.elapsed_ms >= 1e3 * slow and wall >= slow
+    assert ticks >= 0.7 * 50 * wall, (ticks, wall)  # the 50 Hz ticks went on
+    assert len(rtts) >= 5 and max(rtts) < slow / 2, rtts  # status answered meanwhile
+    assert len(set(booked)) >= 5, booked  # poses booked meanwhile
+    assert max(lags) < slow / 2, max(lags)
+    print(
+        f"during a {1e3 * slow:.0f} ms check: {ticks} ticks in {wall:.2f} s, status() max "
+        f"{1e3 * max(rtts):.1f} ms, loop lag max {1e3 * max(lags):.1f} ms"
+    )
+
+
+class _FakeBus:
+    """What StationService.open() and the lockstep clock use of the bus."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[str, bytes]] = []
+
+        class _Session:
+            def declare_queryable(self, *a, **kw):
+                return type("Q", (), {"undeclare": lambda self: None})()
+
+        self.session = _Session()
+
+    def publish(self, key: str, data: bytes, *, reliable: bool = False) -> None:
+        self.sent.append((key, data))
+
+    def subscribe_callback(self, *a) -> None:
+        pass
+
+
+def test_lockstep_holds_the_clock_while_a_decision_is_checked() -> None:
+    """In lockstep a decision takes no simulated time, as when it ran on the loop: the clock
+    ticks that arrive while it is checked are neither run nor acknowledged until it is done."""
+    from groundstation.bus import api
+    from groundstation.station.model import DecisionJob
+
+    svc = StationService(
+        ServiceConfig(station=StationConfig(team="ls"), mocap="none", lockstep=True), MISSION
+    )
+    bus = _FakeBus()
+
+    def acks() -> list[float]:
+        out = []
+        for key, data in bus.sent:
+            if key == keys.sim_ack_key("ls"):
+                out.append(round(c.decode(data, c.SimTime)[1].t_ns * 1e-9, 6))
+        return out
+
+    async def main():
+        svc._loop, svc.bus = asyncio.get_running_loop(), bus
+        svc._sim_t = svc._next_tick = 1.0
+        svc.open()
+        svc._on_clock(1.0)
+        assert acks() == [1.0]
+        release, finished = threading.Event(), []
+        job = DecisionJob(
+            api.Verb.GOTO, 1.0, svc.model.live, (), lambda: release.wait(10), None, None
+        )
+        svc._compute(job, lambda job, now: finished.append(now))
+        for t in (1.02, 1.04):  # the SITL's next ticks arrive while the check runs
+            svc._sim_t = t
+            svc._on_clock(t)
+        await asyncio.sleep(0.1)
+        held = (acks(), svc._next_tick, svc.stats.setpoint_ticks)
+        release.set()
+        for _ in range(200):
+            if finished:
+                break
+            await asyncio.sleep(0.01)
+        return held, finished
+
+    (held_acks, held_next, held_ticks), finished = asyncio.run(asyncio.wait_for(main(), 20))
+    assert held_acks == [1.0] and held_next == pytest.approx(1.02) and held_ticks == 1
+    assert finished == [pytest.approx(1.04)]
+    assert acks() == [1.0, 1.04] and svc._next_tick == pytest.approx(1.06)
+    assert svc.stats.setpoint_ticks == 3 and svc.stats.clock_ticks == 3
