@@ -7,7 +7,11 @@ bad input: they count it in ``stats`` by reason and go on.
 
 - :class:`NatNetSource`: OptiTrack Motive's NatNet data stream over UDP, unicast or multicast,
   optionally asking the server's command port for the NatNet version and the rigid bodies'
-  names (NAT_CONNECT → NAT_SERVERINFO, NAT_REQUEST_MODELDEF → NAT_MODELDEF).
+  names (NAT_CONNECT → NAT_SERVERINFO, NAT_REQUEST_MODELDEF → NAT_MODELDEF). Each time the
+  socket is readable it is drained, and only the newest frame of data waiting is parsed and
+  delivered: a receiver that fell behind (a starved CPU) relays the present, not a queue of
+  the past, oldest first. The frames passed over are counted (``stats.stale_skipped``); the
+  body health then sees them as dropouts and a lower rate, which is what the companions get.
 - :class:`BusPoseSource`: the poses already on the bus (``gs/<team>/drone/<id>/pose`` and
   ``gs/<team>/payload/<k>/pose``, e.g. from the SITL), as samples.
 
@@ -98,6 +102,10 @@ class SourceStats:
     """Samples sent with valid=False (not tracked, or a non-finite/degenerate pose)."""
     callback_errors: int = 0
     socket_errors: int = 0
+    stale_skipped: int = 0
+    """Frames of data read behind a newer one in the same drain of the socket, not parsed."""
+    drains: int = 0
+    """Times the socket was read until empty (one per readiness)."""
     last_frame: int | None = None
 
     def bad(self, reason: str) -> None:
@@ -173,6 +181,11 @@ def connect_request(version: tuple[int, int] = (4, 1)) -> bytes:
     return natnet.encode_message(natnet.NAT_CONNECT, payload)
 
 
+def _is_frame(data: bytes) -> bool:
+    """The datagram's NatNet message id is NAT_FRAMEOFDATA (its first two bytes)."""
+    return len(data) >= 2 and data[0] == natnet.NAT_FRAMEOFDATA and data[1] == 0
+
+
 class _Datagrams(asyncio.DatagramProtocol):
     def __init__(self, src: NatNetSource) -> None:
         self.src = src
@@ -220,13 +233,23 @@ class NatNetSource:
         self.clock = clock
         self.stats = SourceStats()
         self._on_samples: OnSamples | None = None
+        self._sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._transport: asyncio.DatagramTransport | None = None
+        """The data socket's transport where the loop cannot watch a socket (Windows'
+        proactor): one datagram at a time, no draining."""
         self._cmd: asyncio.DatagramTransport | None = None
         self._last_request = -math.inf
+
+    MAX_DRAIN = 4096
+    """Datagrams read at most per readiness (the loop gets its turn under a flood)."""
+    BUFSIZE = 65536
 
     @property
     def address(self) -> tuple[str, int]:
         """The bound data address (the real port when ``port`` was 0)."""
+        if self._sock is not None:
+            return self._sock.getsockname()[:2]
         if self._transport is None:
             return self.host, self.port
         return self._transport.get_extra_info("sockname")[:2]
@@ -255,12 +278,53 @@ class NatNetSource:
     async def start(self, on_samples: OnSamples) -> None:
         loop = asyncio.get_running_loop()
         self._on_samples = on_samples
-        transport, _ = await loop.create_datagram_endpoint(
-            lambda: _Datagrams(self), sock=self._data_socket()
-        )
-        self._transport = transport  # type: ignore[assignment]
+        sock = self._data_socket()
+        try:
+            loop.add_reader(sock.fileno(), self._readable)
+            self._sock, self._loop = sock, loop
+        except NotImplementedError:
+            transport, _ = await loop.create_datagram_endpoint(lambda: _Datagrams(self), sock=sock)
+            self._transport = transport  # type: ignore[assignment]
         if self.server is not None:
             await self.connect(self.server)
+
+    def _readable(self) -> None:
+        """The data socket is readable: read every datagram waiting; deliver the newest frame
+        of data (an older one only if the newer ones do not parse), count the others as
+        ``stale_skipped``; other messages (model definitions, server info) are taken in."""
+        sock, st = self._sock, self.stats
+        if sock is None:
+            return
+        st.drains += 1
+        frames: list[bytes] = []
+        for _ in range(self.MAX_DRAIN):
+            try:
+                data = sock.recv(self.BUFSIZE)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                st.socket_errors += 1
+                break
+            if _is_frame(data):
+                frames.append(data)
+            else:
+                self._received(data)
+        samples: list[BodySample] = []
+        while frames:  # newest first; an older one only when the newer did not parse
+            parsed = st.frames
+            samples = self.feed(frames.pop())
+            if st.frames > parsed:
+                break
+        st.stale_skipped += len(frames)
+        st.packets += len(frames)
+        if samples and self._on_samples is not None:
+            self._deliver(samples)
+
+    def _deliver(self, samples: list[BodySample]) -> None:
+        try:
+            self._on_samples(samples)  # type: ignore[misc]
+        except Exception:  # a consumer's bug must not stop the receiver
+            self.stats.callback_errors += 1
 
     async def connect(self, server: tuple[str, int]) -> None:
         """Open the command channel to ``server`` and send NAT_CONNECT and NAT_REQUEST_MODELDEF;
@@ -282,6 +346,11 @@ class NatNetSource:
             self._cmd.sendto(natnet.encode_message(natnet.NAT_REQUEST_MODELDEF))
 
     def close(self) -> None:
+        if self._sock is not None:
+            if self._loop is not None and not self._loop.is_closed():
+                self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
+            self._sock = self._loop = None
         for t in (self._transport, self._cmd):
             if t is not None:
                 t.close()
@@ -290,10 +359,7 @@ class NatNetSource:
     def _received(self, data: bytes) -> None:
         samples = self.feed(data)
         if samples and self._on_samples is not None:
-            try:
-                self._on_samples(samples)
-            except Exception:  # a consumer's bug must not stop the receiver
-                self.stats.callback_errors += 1
+            self._deliver(samples)
 
     def set_model_def(self, md: natnet.ModelDef) -> None:
         """Take the rigid bodies' names from a model definition."""

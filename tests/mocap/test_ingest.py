@@ -150,14 +150,19 @@ def frame_packet(k: int, version=(4, 1)) -> bytes:
 
 
 async def _receive(src: NatNetSource, send: Callable[[bytes], None], count: int) -> list:
+    """``count`` frames, each sent once the previous one was delivered (a receiver keeping up:
+    every frame is relayed), then a malformed datagram."""
     got: list[list[BodySample]] = []
     await src.start(got.append)
     try:
         for k in range(count):
             send(frame_packet(k))
+            deadline = time.monotonic() + 5.0
+            while len(got) <= k and time.monotonic() < deadline:
+                await asyncio.sleep(0.001)
         send(b"garbage!")
         deadline = time.monotonic() + 5.0
-        while (len(got) < count or src.stats.packets < count + 1) and time.monotonic() < deadline:
+        while src.stats.packets < count + 1 and time.monotonic() < deadline:
             await asyncio.sleep(0.01)
     finally:
         src.close()
@@ -179,6 +184,53 @@ def test_unicast_udp_on_loopback() -> None:
     assert got[3][0].pos == (0.5, 2.0, 1.0) and got[3][0].valid and not got[3][1].valid
     assert [b[0].t_rx for b in got] == [float(t) for t in range(1000, 1020)]
     assert src.stats.malformed == {"truncated": 1}  # b"garbage!": its header claims 25202 bytes
+    assert src.stats.stale_skipped == 0
+
+
+def test_a_burst_of_queued_frames_relays_only_the_newest() -> None:
+    """A receiver that fell behind (the loop starved while the mocap went on sending) finds many
+    frames waiting in its socket: it reads them all and relays only the newest, counting the
+    others as stale_skipped (not parsed); a model definition in the burst is still taken in, and
+    a newest frame that does not parse falls back to the one before it."""
+    rng = random.Random(7)
+    clock = iter(range(1000, 2000))
+    src = NatNetSource("127.0.0.1", 0, clock=lambda: float(next(clock)))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    md = n.encode_modeldef({1: "drone1"}, (4, 1))
+    counts = [rng.randrange(5, 60) for _ in range(3)]
+
+    async def main() -> list[list[BodySample]]:
+        got: list[list[BodySample]] = []
+        await src.start(got.append)
+        try:
+            k = 0
+            for burst, m in enumerate(counts):  # the loop does not run while a burst is sent
+                for _ in range(m):
+                    tx.sendto(frame_packet(k), src.address)
+                    k += 1
+                    if burst == 1 and k == counts[0] + 3:
+                        tx.sendto(md, src.address)
+                if burst == 2:  # the newest is truncated: the one before it is relayed
+                    tx.sendto(frame_packet(k)[:-7], src.address)
+                deadline = time.monotonic() + 5.0
+                while len(got) <= burst and time.monotonic() < deadline:
+                    await asyncio.sleep(0.01)
+                await asyncio.sleep(0.05)
+        finally:
+            src.close()
+        return got
+
+    try:
+        got = asyncio.run(main())
+    finally:
+        tx.close()
+    ends = [sum(counts[: b + 1]) - 1 for b in range(3)]
+    assert [b[0].frame for b in got] == ends  # one delivery per burst: its newest frame
+    assert src.stats.frames == 3 and src.stats.drains >= 3
+    assert src.stats.stale_skipped == sum(counts) - 3
+    assert src.stats.malformed == {"truncated": 1}
+    assert src.names == {1: "drone1"} and got[1][0].name == "drone1"
+    assert src.stats.packets == sum(counts) + 2  # every datagram counted, the model def too
 
 
 def _multicast_works(group: str, port: int) -> str | None:
