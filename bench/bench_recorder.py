@@ -93,8 +93,10 @@ class _Producer(threading.Thread):
             self.calls.append((time.perf_counter() - start) / max(calls, 1))
 
 
-def run(drones: int, seconds: float, pose_hz: float, record: bool, folder: Path) -> dict:
-    rec = Recorder(folder / "bench.mcap") if record else None
+def run(
+    drones: int, seconds: float, pose_hz: float, record: bool, folder: Path, **opts: float
+) -> dict:
+    rec = Recorder(folder / "bench.mcap", **opts) if record else None  # type: ignore[arg-type]
     ids = list(range(1, drones + 1))
     quat = (0.999, 0.01, 0.02, 0.03)
     # the messages are made before the run: the callers' CPU is the recorder's calls only
@@ -213,18 +215,68 @@ def costs() -> dict[str, float]:
     return out
 
 
+def replayed(drones: int, pose_hz: float, chunk: int) -> tuple[float, float]:
+    """One second of the same traffic queued, then written, on this thread alone (no producers,
+    no GIL hand-offs; best of 5): (callers', writer's) CPU seconds for that second."""
+    import io
+
+    ids = list(range(1, drones + 1))
+    quat = (0.999, 0.01, 0.02, 0.03)
+    sps = [_setpoint(i, 1) for i in ids]
+    tels = [_telemetry(i, 1) for i in ids]
+    ob = c.Observer((0.1, 0.2, -9.3), (0.01, 0.02, 0.0), 12.0)
+    frame = SceneFrame({i: (i, 0.5 * i, 1.5) for i in ids}, (drones / 2, 0, 0.5))
+    best = (float("inf"), float("inf"))
+    for _ in range(5):
+        rec = Recorder(io.BytesIO(), chunk_size=chunk, flush_s=1000, poll_s=1000)
+        time.sleep(0.05)  # the writer thread waits in its poll
+        wall = time.time_ns()
+        c0 = time.thread_time()
+        for k in range(int(pose_hz)):
+            for i in ids:
+                rec.pose_relayed(i, wall, (float(i), 0.5 * i, 1.5 + 1e-4 * k), quat, wall, k)
+        for k in range(50):
+            for i, sp, tel in zip(ids, sps, tels, strict=True):
+                rec.setpoint(i, wall, sp)
+                rec.telemetry(i, wall, tel)
+                rec.observer(i, wall, ob)
+            if k % 5 == 0:
+                rec.scene(wall, frame)
+        c1 = time.thread_time()
+        rec._drain()  # the writer's work, here (bench only: a private method)
+        rec._writer.flush()  # type: ignore[union-attr]
+        c2 = time.thread_time()
+        rec.close()
+        best = (min(best[0], c1 - c0), min(best[1], c2 - c1))
+    return best
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--drones", type=int, default=30)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--pose-hz", type=float, default=120.0)
+    ap.add_argument("--poll", type=float, default=0.05, help="Recorder poll_s")
+    ap.add_argument("--chunk", type=int, default=64 * 1024, help="Recorder chunk_size")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     probe = speed_probe()
     parts = costs()
     with tempfile.TemporaryDirectory() as d:
         base = run(a.drones, a.seconds, a.pose_hz, False, Path(d))
-        got = run(a.drones, a.seconds, a.pose_hz, True, Path(d))
+        opts = {"poll_s": a.poll, "chunk_size": a.chunk}
+        got = run(a.drones, a.seconds, a.pose_hz, True, Path(d), **opts)
+    # the same work from the pieces' best-of-5 costs (no loop, queue or GIL overhead): what a
+    # quiet core would spend
+    add = parts["McapWriter.add_message, 190 channels, 64 kB LZ4 chunks"]
+    call = parts["Recorder.pose_relayed (the caller's side)"]
+    per_s = a.drones * (
+        a.pose_hz * (parts["encode pose_in + pose_out (pose_relayed)"] + 2 * add + call)
+        + 50.0 * (parts["encode setpoint"] + parts["encode telemetry"] + parts["encode observer"])
+        + 50.0 * 3 * (add + call)
+    )
+    parts_fraction = per_s * 1e-6
+    rep_callers, rep_writer = replayed(a.drones, a.pose_hz, a.chunk)
     res = {
         "drones": a.drones,
         "pose_hz": a.pose_hz,
@@ -233,6 +285,9 @@ def main() -> None:
         "loadavg": os.getloadavg()[0],
         "baseline": base,
         "costs_us": parts,
+        "pieces_cpu_fraction": parts_fraction,
+        "replayed_writer_cpu_fraction": rep_writer,
+        "replayed_caller_cpu_fraction": rep_callers,
         **got,
     }
     print(
@@ -249,6 +304,11 @@ def main() -> None:
     )
     for what, us in parts.items():
         print(f"  {what}: {us:.2f} µs")
+    print(f"  the pieces at these rates: {100 * parts_fraction:.1f} % of a core")
+    print(
+        f"  one second of this traffic replayed on one thread: writer {100 * rep_writer:.1f} %,"
+        f" callers {100 * rep_callers:.1f} % of a core"
+    )
     if a.json:
         a.json.write_text(json.dumps(res, indent=2) + "\n")
 

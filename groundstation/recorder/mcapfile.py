@@ -59,7 +59,7 @@ def _record(rec: object) -> bytes:
 
 
 class McapWriter:
-    """``start``; ``register_schema``/``register_channel``/``add_message``/``add_metadata``;
+    """``start``; ``register_schema``/``register_channel``/``add_message(s)``/``add_metadata``;
     ``flush`` (close the open chunk, flush the stream); ``finish`` (summary and footer)."""
 
     def __init__(
@@ -136,6 +136,33 @@ class McapWriter:
         self._n += 1
         if self._size >= self._chunk_size:
             self._end_chunk()
+
+    def add_messages(self, batch: list[tuple[int, int, bytes]]) -> None:
+        """``add_message`` for many (channel id, log time, data): publish time = log time,
+        sequence 0; the recorder's path (one call a batch, the loop on local variables)."""
+        pack, limit = _MSG.pack, self._chunk_size
+        index, parts, size = self._index, self._parts, self._size
+        n, t0, t1 = self._n, self._t0, self._t1
+        for ch, t, data in batch:
+            idx = index.get(ch)
+            if idx is None:
+                idx = index[ch] = []
+            idx += (t, size)
+            m = len(data)
+            parts += (pack(5, _MSG_FIXED + m, ch, 0, t, t), data)
+            size += 31 + m
+            if not n:
+                t0 = t1 = t
+            elif t < t0:
+                t0 = t
+            elif t > t1:
+                t1 = t
+            n += 1
+            if size >= limit:
+                self._size, self._n, self._t0, self._t1 = size, n, t0, t1
+                self._end_chunk()
+                index, parts, size, n = self._index, self._parts, 0, 0
+        self._size, self._n, self._t0, self._t1 = size, n, t0, t1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         rec = _record(Metadata(name, dict(data)))

@@ -291,11 +291,14 @@ class Recorder:
             self._stats.writer_cpu_s = time.thread_time()
 
     def _drain(self) -> bool:
-        q, pop, add = self._q, self._q.popleft, self._writer.add_message  # type: ignore[union-attr]
+        q, pop = self._q, self._q.popleft
+        add = self._writer.add_messages  # type: ignore[union-attr]
         channels = self._channels
         n = 0
+        batch: list[tuple[int, int, bytes]] = []
         try:
             while q:
+                batch = []
                 for _ in range(min(len(q), _BATCH)):
                     topic, t, enc, value, schema = pop()
                     try:
@@ -303,20 +306,20 @@ class Recorder:
                     except Exception as e:
                         self._bad(topic, e)
                         continue
-                    if type(data) is not bytes:  # several messages from one call
-                        for tp, tt, dd in data:
-                            tp = tp or topic
-                            ch = channels.get(tp) or self._channel(tp, schema)
-                            add(ch, tt, dd, tt)
-                            n += 1
+                    if type(data) is bytes:
+                        ch = channels.get(topic) or self._channel(topic, schema)
+                        batch.append((ch, t, data))
                         continue
-                    ch = channels.get(topic)
-                    if ch is None:
-                        ch = self._channel(topic, schema)
-                    add(ch, t, data, t)
-                    n += 1
+                    for tp, tt, dd in data:  # several messages from one call
+                        tp = tp or topic
+                        batch.append((channels.get(tp) or self._channel(tp, schema), tt, dd))
+                add(batch)
+                n += len(batch)
+                batch = []
                 time.sleep(0)  # let the station's threads have the GIL between batches
         except Exception as e:
+            with self._lock:
+                self._stats.discarded += len(batch)  # the batch being written
             self._fail(f"recording {self.path} stopped: {_why(e)}")
             return False
         finally:
