@@ -83,7 +83,9 @@ def fuzz(
     deadline_ms: float,
 ) -> Tally:
     """Run ``prop`` over ``budget.examples`` inputs drawn from ``strategy``; each input within
-    ``deadline_ms`` (hypothesis' deadline: the per-input bound against hangs) and filed once."""
+    ``deadline_ms`` (hypothesis' deadline: the per-input bound against hangs, a few times the
+    slowest input seen on a loaded 2-core machine, which hypothesis would otherwise report as a
+    flaky timing) and filed once."""
     tally = Tally(f"{name} [{budget.name}]")
     TALLIES.append(tally)
 

@@ -262,4 +262,4 @@ def test_known_bug_is_still_there(bug: Known) -> None:
 def test_station_api(budget: Budget) -> None:
     for s in STATES:
         base_rig(s)  # built once, outside the per-input deadline
-    fuzz("station API", budget, requests(), check_request, deadline_ms=3000)
+    fuzz("station API", budget, requests(), check_request, deadline_ms=10_000)

@@ -155,7 +155,13 @@ TYPES = [None] * 6 + [c.Pose, c.Setpoint, c.Command, c.Event, c.Telemetry]
 
 @budgets(subset=400)
 def test_codec_decode(budget: Budget) -> None:
-    fuzz("bus codec", budget, st.tuples(frames, st.sampled_from(TYPES)), check_frame, 200)
+    fuzz(
+        "bus codec",
+        budget,
+        st.tuples(frames, st.sampled_from(TYPES)),
+        check_frame,
+        deadline_ms=1000,
+    )
 
 
 # --- the sequence filter -------------------------------------------------------------------------
@@ -226,4 +232,4 @@ def test_sequence_filter(budget: Budget) -> None:
         st.sampled_from([None, 3]),
         st.booleans(),
     )
-    fuzz("sequence filter", budget, inputs, check_filter, 500)
+    fuzz("sequence filter", budget, inputs, check_filter, deadline_ms=2000)

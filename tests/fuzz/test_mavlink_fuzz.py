@@ -217,7 +217,7 @@ def test_flight_controller(budget: Budget) -> None:
         budget,
         st.tuples(st.sampled_from(STATES), sends),
         check_messages,
-        2000,
+        deadline_ms=10_000,
     )
 
 
@@ -266,7 +266,7 @@ def check_datagram(data: bytes, tally: Tally) -> None:
 @budgets(subset=200)
 def test_sitl_decoder(budget: Budget) -> None:
     base_fc("nav")
-    fuzz("SITL decoder", budget, datagrams(), check_datagram, 2000)
+    fuzz("SITL decoder", budget, datagrams(), check_datagram, deadline_ms=10_000)
 
 
 # --- what the fuzzer found (fixed in fc.py) ------------------------------------------------------

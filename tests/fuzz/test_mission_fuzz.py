@@ -74,4 +74,4 @@ def check_upload(x: tuple[str, str], tally: Tally) -> None:
 
 @budgets(subset=200)
 def test_mission_uploads(budget: Budget) -> None:
-    fuzz("mission uploads", budget, mission_texts, check_upload, deadline_ms=5000)
+    fuzz("mission uploads", budget, mission_texts, check_upload, deadline_ms=10_000)
