@@ -38,6 +38,8 @@ class Tally:
     outcomes: Counter[str] = field(default_factory=Counter)
     seed: int | None = None
     seconds: float = 0.0
+    cpu: float = 0.0
+    """CPU seconds of this process (the wall time grows with a busy machine, this does not)."""
     slowest: float = 0.0
 
     @property
@@ -109,9 +111,10 @@ def fuzz(
     if budget.name != "subset":
         tally.seed = int(os.environ.get("FUZZ_SEED", random.randrange(2**32)))
         run = seed(tally.seed)(run)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     run()
     tally.seconds = time.perf_counter() - t0
+    tally.cpu = time.process_time() - c0
     assert tally.inputs >= budget.examples, f"only {tally.inputs} inputs: {tally.outcomes}"
     return tally
 
@@ -121,7 +124,8 @@ def summary(write: Callable[[str], None]) -> None:
     for t in TALLIES:
         extra = f", seed {t.seed} (FUZZ_SEED)" if t.seed is not None else ""
         write(
-            f"{t.name}: {t.inputs} inputs in {t.seconds:.1f} s (slowest {t.slowest * 1e3:.0f} ms)"
+            f"{t.name}: {t.inputs} inputs in {t.seconds:.1f} s, {t.cpu:.1f} s CPU "
+            f"(slowest {t.slowest * 1e3:.0f} ms)"
             f"{extra}"
         )
         for k, n in sorted(t.outcomes.items(), key=lambda kv: (-kv[1], kv[0]))[:24]:
