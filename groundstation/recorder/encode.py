@@ -40,9 +40,9 @@ def _lit(v: float) -> str:
 
 class Template:
     """A ``%`` template: integer slots first, then float slots (``%.9g``, or ``%.17g`` for full
-    precision), then ``%s``/``%d`` slots for
-    ready-made JSON literals (``tail``). ``fast`` is the template as bytes for finite floats
-    (hot encoders use it inline); calling the template writes a non-finite float as ``null``."""
+    precision), then ``%s``/``%d`` slots for ready-made values (``tail``). ``fast`` is the
+    template as bytes, for finite floats (hot encoders use it inline); calling the template
+    writes a non-finite float as ``null``."""
 
     __slots__ = ("_safe", "fast")
 
@@ -204,7 +204,11 @@ def json_value(v: Any, t_ns: int) -> bytes:
 
 
 def _name(v: Any) -> str:
-    return v.name.lower() if isinstance(v, enum.Enum) else str(v)
+    """A string enum by its value (the API's states and events), another enum by its name in
+    lower case (``CommandCode.TAKEOFF`` → ``takeoff``), anything else as ``str``."""
+    if isinstance(v, enum.Enum):
+        return v.value if isinstance(v.value, str) else v.name.lower()
+    return str(v)
 
 
 def log_level(severity: int) -> int:
@@ -258,7 +262,9 @@ def ack(a: Any, t_ns: int) -> bytes:
 
 
 def _maybe_json(raw: Any) -> Any:
-    if isinstance(raw, bytes | bytearray | memoryview | str):
+    if isinstance(raw, bytearray | memoryview):
+        raw = bytes(raw)
+    if isinstance(raw, bytes | str):
         try:
             return json.loads(raw) if raw else None
         except ValueError:

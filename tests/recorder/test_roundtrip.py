@@ -235,3 +235,23 @@ def test_a_relayed_pose_is_the_same_two_messages_as_pose_in_and_pose_out(tmp_pat
     assert a == b and len(a) == 4
     assert [x[0] for x in a] == ["/drone/3/pose_in", "/drone/3/pose_out"] * 2
     assert a[2][3]["pose"]["position"]["x"] is None
+
+
+def test_enums_by_their_api_names_and_replies_as_memoryviews(tmp_path: Path) -> None:
+    path = tmp_path / "enums.mcap"
+    with Recorder(path) as rec:
+        rec.transition(T0, api.TeamState.IDLE, api.TeamState.PREFLIGHT, api.Verb.PREFLIGHT, "op")
+        rec.api(T0, api.Verb.STATUS, memoryview(b'{"a": 1}'), bytearray(b"not json"), 0.5)
+    got = {m.topic: m.json() for m in read_messages(path)}
+    assert got["/station/transition"] == {
+        "from": api.TeamState.IDLE.value,
+        "to": api.TeamState.PREFLIGHT.value,
+        "event": api.Verb.PREFLIGHT.value,
+        "reason": "op",
+    }
+    assert got["/station/api"] == {
+        "verb": api.Verb.STATUS.value,
+        "request": {"a": 1},
+        "reply": "not json",
+        "seconds": 0.5,
+    }
