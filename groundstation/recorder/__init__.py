@@ -19,13 +19,15 @@ while nothing is recorded, so every call is guarded by ``if rec:``; ``wall = sel
     # one file per mission flown: open when a mission is installed (StationModel._install), or at
     # preflight; close it (off the loop: close() joins the writer) a few seconds after LANDED or
     # ABORTED, when the next mission is installed, and when the service stops
-    path = recording_path(cfg.record_dir, m.model.name, datetime.fromtimestamp(wall / 1e9))
+    name = m.model.name or Path(m.source).name                  # the file's name if unnamed
+    path = recording_path(cfg.record_dir, name, datetime.fromtimestamp(wall / 1e9))
     rec = Recorder(path, on_error=lambda why: self._to_loop(self._recorder_failed, why),
-                   metadata={"team": self.team, "mission": m.model.name})
-    rec.mission(wall, m.model.name, m.text)
+                   metadata={"team": self.team, "mission": name, "sha256": m.sha256})
+    rec.mission(wall, name, m.text)
     ...
     await asyncio.to_thread(rec.close)            # returns RecorderStats (written, dropped, ...)
-    # _recorder_failed(why): self.model.emit(3, "recorder", why, self.clock())  -> an event
+    # _recorder_failed(why), on the loop: self.model.emit(3, "recorder", why, self.clock())
+    #   (the writer thread calls on_error once; the recording has stopped, the station flies on)
 
     # _on_samples (mocap thread), per drone sample: after the relay's publish (stamp_ns and seq
     # as encoded), both topics in one call; a sample not relayed (rejected, invalid) as pose_in:
@@ -46,7 +48,7 @@ while nothing is recorded, so every call is guarded by ``if rec:``; ``wall = sel
     reply = self.api.handle(verb, payload); query.reply(key, reply)
     rec.api(wall, verb, payload, reply, time.perf_counter() - t0)
     # state transitions (StationModel._fire through an Outbox hook, so none is missed between
-    # two ticks): rec.transition(wall, step.previous, step.state, ev.name, step.cause)
+    # two ticks): rec.transition(wall, step.previous, step.state, ev, step.cause)
     # preflight: rec.preflight(wall, report); status stream (1-2 Hz): rec.status(wall, status)
     # _stream_loop at ~10 Hz, for a 3D viewer:
     rec.scene(wall, SceneFrame({i: pos_i, ...}, payload_pos, quats={i: quat_i, ...}))
