@@ -206,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
             speed=args.speed,
             truth_hz=args.debug_truth,
             poses=not args.no_bus_poses,
+            lockstep=args.lockstep,
         )
 
     streamer = natnet_streamer(sim, args.mocap, args.mocap_up) if args.mocap else None

@@ -226,6 +226,7 @@ class Companion:
             wait_after=cfg.wait_after,
             limits=cfg.limits,
             descent_rate=cfg.descent_rate,
+            cable_length=cfg.drone.cable_length,
         )
         self._mg = cfg.drone.mass * GRAVITY
         self._land_sent = -1e9

@@ -14,11 +14,13 @@ Pure logic on an injected monotonic time ``now`` (s). States (codec.SupervisorSt
   from the hold position at ``descent_rate`` (reached over a 1 s ramp), flown by its own force
   loop, whose observer feels the cable (:meth:`cable`, the pull D̂ + m g e3). When the pull has
   fallen below ``slack_fraction`` of its value at the start for ``slack_for`` s, the payload is
-  on the floor → CLEAR. Reaching ``floor_z + land_height`` first (no payload, or no slack seen)
-  → LAND. Fresh setpoints no longer bring it back (the station must start control again).
-- CLEAR: move ``clear_distance`` horizontally away from the payload (opposite the cable's
-  horizontal pull at the start of the descent) on a minimum-jerk path, so the drone does not land
-  on the payload or its cable → LAND once there (skipped when no cable pull was felt).
+  on the floor: where it is follows from the last taut pull (the cable straight, of length
+  ``cable_length``, along it); the descent goes on, cables slack, to ``floor_z + clear_height``
+  → CLEAR. Reaching ``floor_z + land_height`` with no payload felt → LAND. Fresh setpoints no
+  longer bring it back (the station must start control again).
+- CLEAR: move horizontally away from the payload, ``clear_distance`` or as far as the cable
+  reaches at that height (within 85 % of its length: never pulling the payload again), on a
+  minimum-jerk path, so the drone does not land on the payload → LAND once there.
 - LAND: latched; the shell switches the flight controller to LAND (and retries until it is).
   Only :meth:`reset` / :meth:`start` (a new control start) leaves it.
 
@@ -94,6 +96,8 @@ class SetpointSupervisor:
         min_pull: float = 0.3,
         clear_distance: float = 0.6,
         clear_speed: float = 0.3,
+        clear_height: float = 0.6,
+        cable_length: float = 1.2,
     ) -> None:
         self.stale_after = stale_after
         self.land_after = land_after
@@ -108,6 +112,8 @@ class SetpointSupervisor:
         self.min_pull = min_pull
         self.clear_distance = clear_distance
         self.clear_speed = clear_speed
+        self.clear_height = clear_height
+        self.cable_length = cable_length
         self.epochs = 0
         """Station restarts seen (:meth:`new_epoch` calls); not cleared by :meth:`reset`."""
         self.refused: Counter[str] = Counter()
@@ -135,6 +141,10 @@ class SetpointSupervisor:
         self._clear_from: Vec3 = _Z3
         self._clear_dir: tuple[float, float] = (0.0, 0.0)
         self._clear_T = 0.0
+        self._clear_d = 0.0
+        self._taut: tuple[Vec3, Vec3] | None = None
+        self.payload_est: Vec3 | None = None
+        """Where the payload was put down (estimated from the last taut cable), once it is."""
 
     def start(self, now: float) -> None:
         """Control (re)starts at ``now``: WAITING for a first setpoint, for ``wait_after``."""
@@ -191,9 +201,14 @@ class SetpointSupervisor:
         self._pull = pull
         if self.state is not SupervisorState.DESCEND or self._pull0 is None:
             return
+        if self.payload_est is not None:
+            return
         slack = _norm(pull) < self.slack_fraction * _norm(self._pull0)
         if not slack:
             self._slack_since = None
+            assert self._hold is not None
+            z, _ = self._descent_z(now)
+            self._taut = ((self._hold.pos[0], self._hold.pos[1], z), pull)
         elif self._slack_since is None:
             self._slack_since = now
 
@@ -219,6 +234,8 @@ class SetpointSupervisor:
         pull = self._pull
         self._pull0 = pull if pull is not None and _norm(pull) >= self.min_pull else None
         self._slack_since = None
+        if self._pull0 is not None and self._hold is not None:
+            self._taut = (self._hold.pos, self._pull0)
         self._go(now, SupervisorState.DESCEND)
 
     def _descent_z(self, now: float) -> tuple[float, float]:
@@ -228,19 +245,30 @@ class SetpointSupervisor:
         r = self.descent_rate
         dz = 0.5 * r * t * t if t < 1.0 else r * (t - 0.5)
         z0 = self._hold.pos[2]
-        stop = self.floor_z + self.land_height
+        stop = self.floor_z + (self.land_height if self.payload_est is None else self.clear_height)
         z = max(z0 - dz, min(stop, z0))
         return z, (-r * min(t, 1.0) if z > stop else 0.0)
 
+    def _payload_down(self) -> None:
+        """The cable went slack: the payload is on the floor, where the last taut cable ended."""
+        assert self._taut is not None
+        (x, y, z), pull = self._taut
+        n = _norm(pull)
+        L = self.cable_length
+        self.payload_est = (x + L * pull[0] / n, y + L * pull[1] / n, z + L * pull[2] / n)
+
     def _begin_clear(self, now: float) -> None:
-        assert self._hold is not None and self._pull0 is not None
+        assert self._hold is not None and self.payload_est is not None
         z, _ = self._descent_z(now)
-        self._clear_from = (self._hold.pos[0], self._hold.pos[1], z)
-        px, py = self._pull0[0], self._pull0[1]
-        h = math.hypot(px, py)
-        self._clear_dir = (-px / h, -py / h) if h > 1e-3 else (0.0, 0.0)
-        d = self.clear_distance if h > 1e-3 else 0.0
-        self._clear_T = 1.875 * d / self.clear_speed  # min-jerk: peak speed = clear_speed
+        x0, y0 = self._hold.pos[0], self._hold.pos[1]
+        self._clear_from = (x0, y0, z)
+        px, py, pz = self.payload_est
+        r0 = math.hypot(x0 - px, y0 - py)
+        reach = math.sqrt(max((0.85 * self.cable_length) ** 2 - (z - pz) ** 2, 0.0))
+        d = min(self.clear_distance, reach - r0) if r0 > 1e-3 else 0.0
+        self._clear_d = max(d, 0.0)
+        self._clear_dir = ((x0 - px) / r0, (y0 - py) / r0) if r0 > 1e-3 else (0.0, 0.0)
+        self._clear_T = 1.875 * self._clear_d / self.clear_speed  # min-jerk: peak clear_speed
         self._clear_t0 = now
         self._go(now, SupervisorState.CLEAR)
 
@@ -251,7 +279,7 @@ class SetpointSupervisor:
         if T <= 0.0:
             return Ref(self._clear_from, _Z3, _Z3, self._hold.yaw)
         s = min(max((now - self._clear_t0) / T, 0.0), 1.0)
-        d = self.clear_distance
+        d = self._clear_d
         p = d * (10 * s**3 - 15 * s**4 + 6 * s**5)
         v = d * (30 * s**2 - 60 * s**3 + 30 * s**4) / T
         a = d * (60 * s - 180 * s**2 + 120 * s**3) / (T * T)
@@ -281,12 +309,16 @@ class SetpointSupervisor:
         elif st is SupervisorState.HOLD and now - self._hold_since > self.land_after:
             self._begin_descent(now)
         elif st is SupervisorState.DESCEND:
-            z, _ = self._descent_z(now)
-            if self._pull0 is not None and (
-                self._slack_since is not None and now - self._slack_since >= self.slack_for
+            if (
+                self.payload_est is None
+                and self._slack_since is not None
+                and now - self._slack_since >= self.slack_for
             ):
+                self._payload_down()
+            z, _ = self._descent_z(now)
+            if self.payload_est is not None and z <= self.floor_z + self.clear_height + 1e-9:
                 self._begin_clear(now)
-            elif z <= self.floor_z + self.land_height + 1e-9:
+            elif self.payload_est is None and z <= self.floor_z + self.land_height + 1e-9:
                 self.land(now)
         elif st is SupervisorState.CLEAR and now - self._clear_t0 > self._clear_T + 0.5:
             self.land(now)

@@ -153,6 +153,8 @@ class Barrier:
 
     def detail(self, name: str) -> str:
         """What ``name`` has not answered, for a fault report."""
+        if name == STATION:
+            return f"{name}: last acknowledged t = {self.station_t} s"
         kind, _, num = name.rpartition(" ")
         i = int(num) - 1
         if kind == "companion":
@@ -162,7 +164,7 @@ class Barrier:
         if kind == "pose path":
             lag = self.mocap_meas[i] - self.vision_meas[i]
             return f"{name}: newest vision sample {1e3 * lag:.0f} ms older than the newest frame"
-        return f"{name}: acknowledged {self.station_t} s"
+        return name
 
     def fault(self, who: Sequence[str]) -> None:
         """``who`` did not answer in time: count it and leave it out until it answers."""

@@ -14,7 +14,8 @@ drone poses, 0 for payloads) and stamped with the wall-clock (CLOCK_REALTIME) ti
 the simulator's ground truth on ``gs/<team>/sim/truth`` (:data:`TRUTH_KEY`): per drone the true
 position, velocity, the world's total force disturbance (eq. 11: everything but thrust, i.e.
 −m g e3 + cable tension + drag/wind), the same low-passed at ``truth_lp`` rad/s (default the
-paper's W3 = 8 rad/s, the observer's bandwidth) and the applied thrust. Nothing in the flight chain
+paper's W3 = 8 rad/s, the observer's bandwidth), the applied thrust and the cable's tension; and
+each payload's position and velocity. Nothing in the flight chain
 subscribes to it; it exists so end-to-end tests can compare the companions' estimates with the
 truth across process boundaries. Its encoding (:func:`encode_truth`) is private to this module and
 outside the bus contract's versioning.
@@ -37,9 +38,10 @@ from groundstation.sitl.model import MocapFrame
 from groundstation.sitl.sim import SitlSim
 
 TRUTH_MAGIC = b"GSTR"
-TRUTH_VERSION = 1
-_TRUTH_HEAD = struct.Struct("<4sBxxxIqdI")
-_TRUTH_ROW = struct.Struct("<B3d3d3d3dd")
+TRUTH_VERSION = 2
+_TRUTH_HEAD = struct.Struct("<4sBxxxIqdII")
+_TRUTH_ROW = struct.Struct("<B3d3d3d3ddd")
+_TRUTH_PAYLOAD = struct.Struct("<3d3d")
 
 
 def truth_key(team: str) -> str:
@@ -59,6 +61,14 @@ class TruthRow:
     """The same through a first-order low-pass of bandwidth ``truth_lp`` rad/s, updated every
     control period: what an ideal observer of that bandwidth would estimate."""
     thrust: float
+    tension: float = 0.0
+    """The drone's cable tension, N (0 slack)."""
+
+
+@dataclass(frozen=True)
+class PayloadTruth:
+    pos: tuple[float, float, float]
+    vel: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -68,30 +78,46 @@ class Truth:
     """Wall clock (CLOCK_REALTIME) when published."""
     t_sim: float
     rows: tuple[TruthRow, ...]
+    payloads: tuple[PayloadTruth, ...] = ()
 
 
-def encode_truth(seq: int, stamp_ns: int, t_sim: float, rows: Sequence[TruthRow]) -> bytes:
-    out = [
-        _TRUTH_HEAD.pack(TRUTH_MAGIC, TRUTH_VERSION, seq & 0xFFFFFFFF, stamp_ns, t_sim, len(rows))
-    ]
+def encode_truth(
+    seq: int,
+    stamp_ns: int,
+    t_sim: float,
+    rows: Sequence[TruthRow],
+    payloads: Sequence[PayloadTruth] = (),
+) -> bytes:
+    head = (TRUTH_MAGIC, TRUTH_VERSION, seq & 0xFFFFFFFF, stamp_ns, t_sim, len(rows), len(payloads))
+    out = [_TRUTH_HEAD.pack(*head)]
     for r in rows:
-        out.append(_TRUTH_ROW.pack(r.drone, *r.pos, *r.vel, *r.dforce, *r.dforce_lp, r.thrust))
+        out.append(
+            _TRUTH_ROW.pack(r.drone, *r.pos, *r.vel, *r.dforce, *r.dforce_lp, r.thrust, r.tension)
+        )
+    for p in payloads:
+        out.append(_TRUTH_PAYLOAD.pack(*p.pos, *p.vel))
     return b"".join(out)
 
 
 def decode_truth(data: bytes) -> Truth:
     if len(data) < _TRUTH_HEAD.size:
         raise ValueError("truth: truncated")
-    magic, version, seq, stamp, t_sim, n = _TRUTH_HEAD.unpack_from(data)
+    magic, version, seq, stamp, t_sim, n, n_pay = _TRUTH_HEAD.unpack_from(data)
     if magic != TRUTH_MAGIC or version != TRUTH_VERSION:
         raise ValueError("truth: bad magic or version")
-    if len(data) != _TRUTH_HEAD.size + n * _TRUTH_ROW.size:
+    size = _TRUTH_HEAD.size + n * _TRUTH_ROW.size + n_pay * _TRUTH_PAYLOAD.size
+    if len(data) != size:
         raise ValueError("truth: bad size")
     rows = []
     for k in range(n):
         v = _TRUTH_ROW.unpack_from(data, _TRUTH_HEAD.size + k * _TRUTH_ROW.size)
-        rows.append(TruthRow(v[0], v[1:4], v[4:7], v[7:10], v[10:13], v[13]))
-    return Truth(seq, stamp, t_sim, tuple(rows))
+        rows.append(TruthRow(v[0], v[1:4], v[4:7], v[7:10], v[10:13], v[13], v[14]))
+    base = _TRUTH_HEAD.size + n * _TRUTH_ROW.size
+    pays = []
+    for k in range(n_pay):
+        v = _TRUTH_PAYLOAD.unpack_from(data, base + k * _TRUTH_PAYLOAD.size)
+        pays.append(PayloadTruth(v[0:3], v[3:6]))
+    return Truth(seq, stamp, t_sim, tuple(rows), tuple(pays))
 
 
 @dataclass
@@ -122,18 +148,20 @@ class MocapPublisher:
         truth_lp: float = 8.0,
         clock_ns=time.time_ns,
         poses: bool = True,
+        lockstep: bool = False,
     ) -> None:
         """``poses=False``: truth only (the mocap reaches the station another way, e.g. NatNet,
-        and the station relays the poses: two publishers on one key would fight)."""
+        and the station relays the poses: two publishers on one key would fight).
+        ``lockstep``: poses stamped with their measurement's simulated time and sent reliably
+        (:mod:`groundstation.sitl.lockstep`: the SITL waits for them)."""
         self.sim = sim
         self.team = team
         self.speed = float(speed)
         self.ids = [fc.sysid for fc in sim.fcs]
-        self._clock = clock_ns
+        self.lockstep = lockstep
+        self._clock = (lambda: round(sim.t * 1e9)) if lockstep else clock_ns
         self.session = open_session(cfg)
-        self._pose_pub = [
-            self.session.declare_publisher(keys.pose_key(team, i), express=True) for i in self.ids
-        ]
+        self._pose_pub = [self._declare(keys.pose_key(team, i)) for i in self.ids]
         self._pose_st = [c.Stamper(i, clock_ns) for i in self.ids]
         self._pay_pub: list = []
         self._pay_st: list[c.Stamper] = []
@@ -153,12 +181,22 @@ class MocapPublisher:
         if self._truth_pub is not None:
             sim.step_listeners.append(self.on_step)
 
+    def _declare(self, key: str):
+        if not self.lockstep:
+            return self.session.declare_publisher(key, express=True)
+        import zenoh
+
+        return self.session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+            express=True,
+        )
+
     def _payload_pub(self, k: int):
         while len(self._pay_pub) <= k:
             j = len(self._pay_pub) + 1
-            self._pay_pub.append(
-                self.session.declare_publisher(keys.payload_pose_key(self.team, j), express=True)
-            )
+            self._pay_pub.append(self._declare(keys.payload_pose_key(self.team, j)))
             self._pay_st.append(c.Stamper(0, self._clock))
         return self._pay_pub[k], self._pay_st[k]
 
@@ -192,8 +230,11 @@ class MocapPublisher:
     def _publish_frame(self, frame: MocapFrame) -> None:
         st = self.stats
         st.frames += 1
-        age = max(self.sim.t - frame.t, 0.0) / self.speed
-        stamp = self._clock() - int(age * 1e9)
+        if self.lockstep:  # simulated time: the measurement's own
+            stamp = round(frame.t * 1e9)
+        else:
+            age = max(self.sim.t - frame.t, 0.0) / self.speed
+            stamp = self._clock() - int(age * 1e9)
         pos, quat, valid = frame.pos, frame.quat, frame.valid
         for i in range(len(self.ids)):
             if not valid[i]:
@@ -240,6 +281,7 @@ class MocapPublisher:
         dforce = self._dforce()
         d_lp = dforce if self._d_lp is None else self._d_lp
         thrust = np.asarray(self.sim.thrust)
+        tension = np.asarray(world.tension) if world is not None else np.zeros(len(self.ids))
         return [
             TruthRow(
                 i,
@@ -248,13 +290,26 @@ class MocapPublisher:
                 tuple(map(float, dforce[r])),
                 tuple(map(float, d_lp[r])),
                 float(thrust[r]),
+                float(tension[r]),
             )  # type: ignore[arg-type]
             for r, i in enumerate(self.ids)
         ]
 
+    def payload_rows(self) -> list[PayloadTruth]:
+        world = getattr(self.sim.model, "world", None)
+        if world is None:
+            return []
+        pos, vel = np.asarray(world.payload_pos), np.asarray(world.payload_vel)
+        return [
+            PayloadTruth(tuple(map(float, p)), tuple(map(float, v)))  # type: ignore[arg-type]
+            for p, v in zip(pos.reshape(-1, 3), vel.reshape(-1, 3), strict=True)
+        ]
+
     def publish_truth(self) -> None:
         assert self._truth_pub is not None
-        data = encode_truth(self._truth_seq, self._clock(), self.sim.t, self.truth_rows())
+        data = encode_truth(
+            self._truth_seq, self._clock(), self.sim.t, self.truth_rows(), self.payload_rows()
+        )
         self._truth_seq += 1
         self._truth_pub.put(data)
         self.stats.truth += 1

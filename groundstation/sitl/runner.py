@@ -239,7 +239,8 @@ class SitlRunner:
             if left <= 0:
                 b.fault(who)
                 if self.on_fault is not None:
-                    self.on_fault(who, t)
+                    with contextlib.suppress(Exception):  # a report must never stop the world
+                        self.on_fault(who, t)
                 break
             wake.clear()
             with contextlib.suppress(TimeoutError):

@@ -45,37 +45,51 @@ def test_supervisor_track_hold_descend_land_and_resume():
 
 def test_supervisor_lowers_the_payload_then_moves_clear_of_it():
     """The cable pulls down and towards +x (the payload below and beside): once the pull falls
-    slack (the payload on the floor) the drone moves 0.6 m towards −x on a minimum-jerk path at
-    its altitude, then lands."""
-    s = SetpointSupervisor(stale_after=0.5, land_after=1.0, descent_rate=0.5, slack_for=0.5)
+    slack (the payload on the floor, where the last taut cable ended) the drone goes on down to
+    the clearing height, then moves towards −x on a minimum-jerk path, no farther than the cable
+    reaches (85 % of its length: it never pulls the payload again), then lands."""
+    s = SetpointSupervisor(
+        stale_after=0.5, land_after=1.0, descent_rate=0.5, slack_for=0.5, cable_length=1.2
+    )
     s.offer(Setpoint((0.0, 0.0, 2.0), t=0.0), 0.0)
+    pull = (0.8, 0.0, -1.5)  # |pull| = 1.7 N
     t = 0.0
     while s.state is not SupervisorState.DESCEND:
-        s.cable(t, (0.8, 0.0, -1.5))  # taut
+        s.cable(t, pull)  # taut
         s.reference(t)
         t += 0.01
     assert t == pytest.approx(1.51, abs=0.011)
     t_desc = t
-    while t < t_desc + 2.0:  # still taut: keeps descending
-        s.cable(t, (0.8, 0.0, -1.5))
+    while t < t_desc + 1.5:  # still taut: keeps descending
+        s.cable(t, pull)
         s.reference(t)
         t += 0.01
-    assert s.state is SupervisorState.DESCEND
     z_touch = s.reference(t).pos[2]
     t_slack = t
-    while s.state is SupervisorState.DESCEND:
+    while s.payload_est is None:
         s.cable(t, (0.05, 0.0, -0.2))  # slack
         s.reference(t)
         t += 0.01
-    assert s.state is SupervisorState.CLEAR and t - t_slack == pytest.approx(0.5, abs=0.02)
+    assert t - t_slack == pytest.approx(0.5, abs=0.02) and s.state is SupervisorState.DESCEND
+    u = np.array(pull) / np.linalg.norm(pull)
+    est = np.array([0.0, 0.0, z_touch]) + 1.2 * u
+    assert s.payload_est == pytest.approx(tuple(est), abs=0.01)
+    while s.state is SupervisorState.DESCEND:  # on down to 0.6 m, cables slack
+        s.reference(t)
+        t += 0.01
+    assert s.state is SupervisorState.CLEAR
     t = s.transitions[-1][0]  # when CLEAR began
     r0 = s.reference(t)
-    assert r0.pos[0] == pytest.approx(0.0, abs=1e-6) and r0.pos[2] < z_touch
-    T = 1.875 * 0.6 / 0.3
+    assert r0.pos[0] == pytest.approx(0.0, abs=1e-6) and r0.pos[2] == pytest.approx(0.6, abs=0.01)
+    est = np.array(s.payload_est)
+    reach = np.sqrt((0.85 * 1.2) ** 2 - (r0.pos[2] - est[2]) ** 2)
+    d = min(0.6, reach - est[0])
+    T = 1.875 * d / 0.3
     mid = s.reference(t + T / 2)
-    assert mid.pos[0] == pytest.approx(-0.3) and mid.vel[0] == pytest.approx(-0.3)  # peak speed
+    assert mid.pos[0] == pytest.approx(-d / 2) and mid.vel[0] == pytest.approx(-0.3)  # peak
     end = s.reference(t + T)
-    assert end.pos[0] == pytest.approx(-0.6) and end.pos[2] == pytest.approx(r0.pos[2])
+    assert end.pos[0] == pytest.approx(-d) and end.pos[2] == pytest.approx(r0.pos[2])
+    assert np.hypot(end.pos[0] - est[0], end.pos[2] - est[2]) <= 0.85 * 1.2 + 1e-9
     assert s.reference(t + T + 0.6) is None and s.state is SupervisorState.LAND
 
 

@@ -42,19 +42,24 @@ def start_stack(
     truth_hz: float = 50.0,
     lockstep: bool = False,
     sitl_extra: tuple[str, ...] = (),
+    bus_poses: bool = False,
 ):
-    """The stack as ``groundstation sim`` (``--lockstep``) starts it, with the truth topic."""
+    """The stack as ``groundstation sim`` (``--lockstep``) starts it, with the truth topic.
+    ``bus_poses``: the SITL publishes the poses on the bus itself (as a mocap relay separate from
+    the station would) and the station reads them there, instead of NatNet through the station."""
     natnet = free_base_port(1) + 1  # the SITL serves NatNet commands one port below
     hub = ports.hub
     ls = ["--lockstep"] if lockstep else []
-    procs.start("station", *station_argv(mission, team, hub, natnet, lockstep))
-    procs.start(
-        "sitl",
-        *sitl_argv(
-            mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz),
-            *ls, *sitl_extra,
-        ),
+    station = station_argv(mission, team, hub, natnet, lockstep)
+    sitl = sitl_argv(
+        mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz),
+        *ls, *sitl_extra,
     )  # fmt: skip
+    if bus_poses:
+        station += ["--mocap", "bus"]
+        sitl = [a for a in sitl if a != "--no-bus-poses"]
+    procs.start("station", *station)
+    procs.start("sitl", *sitl)
     for i in IDS:
         procs.start(
             f"companion{i}",
@@ -71,6 +76,8 @@ class Recorder:
 
     truth: list[tuple[int, dict[int, np.ndarray]]] = field(default_factory=list)
     truth_d: list[dict[int, np.ndarray]] = field(default_factory=list)
+    frames: list = field(default_factory=list)
+    """Every truth message as decoded (:class:`~groundstation.sitl.publish.Truth`)."""
     """Per truth row: drone → the true force disturbance low-passed at the observer's W3."""
     observer: dict[int, list[tuple[int, np.ndarray]]] = field(
         default_factory=lambda: defaultdict(list)
@@ -102,6 +109,7 @@ class Recorder:
             at = round(t.t_sim * 1e9) if self.lockstep else t.stamp_ns
             self.truth.append((at, {r.drone: np.array(r.pos) for r in t.rows}))
             self.truth_d.append({r.drone: np.array(r.dforce_lp) for r in t.rows})
+            self.frames.append(t)
 
     def _on_ob(self, key: str, data: bytes) -> None:
         if self.offset_ns is None:

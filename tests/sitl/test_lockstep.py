@@ -65,6 +65,7 @@ def test_a_silent_participant_is_a_fault_left_out_until_it_answers():
     who = b.waiting(0.5, [False, True])
     assert who == ["companion 2", "station"]
     assert "last target for state -1 ms, state 500 ms" in b.detail("companion 2")
+    assert b.detail("station") == "station: last acknowledged t = 0.4 s"
     b.fault(who)
     assert b.waiting(0.5, [False, True]) == []
     assert b.stats.faults == {"companion 2": 1, "station": 1}

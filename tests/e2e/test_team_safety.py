@@ -1,0 +1,144 @@
+"""Team safety on the real processes, in lockstep simulation time: what the team does when a part
+of the stack dies mid-flight, measured from the simulator's truth (issue 12's criteria: the payload
+touches the floor slower than 0.5 m/s, no two drones closer than the mission's separation, no
+cable beyond 1.5x the largest tension of the normal flight, every drone ends on the floor with
+its motors off)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.client import connect
+from tests.e2e.stack import IDS, Recorder, start_stack
+from tests.e2e.test_station import FAST, MISSION, _preflight
+
+SEPARATION = 0.8
+"""m, the mission's safety.separation."""
+TOUCH_SPEED = 0.5
+TENSION_FACTOR = 1.5
+
+
+@dataclass
+class Outcome:
+    touchdown_speed: float
+    """m/s, the payload's largest downward speed in the 0.2 s before it reached the floor."""
+    min_separation: float
+    max_tension: float
+    planned_tension: float
+    """The largest tension before the fault (the plan's own flight)."""
+    final_z: dict[int, float]
+    final_thrust: dict[int, float]
+    duration: float
+    """Simulated s from the fault until every drone was down with its motors off."""
+
+    def summary(self) -> str:
+        return (
+            f"payload touchdown {self.touchdown_speed:.2f} m/s, min separation "
+            f"{self.min_separation:.2f} m, max tension {self.max_tension:.2f} N (planned max "
+            f"{self.planned_tension:.2f} N), down after {self.duration:.1f} s, final z "
+            f"{self.final_z}, thrust {self.final_thrust}"
+        )
+
+
+def _outcome(rec: Recorder, t_fault: float) -> Outcome:
+    fr = [f for f in rec.frames if f.payloads]
+    t = np.array([f.t_sim for f in fr])
+    pay = np.array([f.payloads[0].pos for f in fr])
+    pay_v = np.array([f.payloads[0].vel for f in fr])
+    pos = np.array([[r.pos for r in f.rows] for f in fr])
+    ten = np.array([[r.tension for r in f.rows] for f in fr])
+    thrust = np.array([[r.thrust for r in f.rows] for f in fr])
+    after = t >= t_fault
+    z_floor = pay[:, 2].min()
+    down = np.flatnonzero(after & (pay[:, 2] <= z_floor + 0.01))
+    t_touch = t[down[0]] if down.size else t[-1]
+    before_touch = after & (t >= t_touch - 0.2) & (t <= t_touch)
+    seps = [
+        np.linalg.norm(pos[:, a] - pos[:, b], axis=1)
+        for a in range(len(IDS))
+        for b in range(a + 1, len(IDS))
+    ]
+    off = np.flatnonzero(after & (thrust.max(axis=1) == 0.0))
+    return Outcome(
+        touchdown_speed=float(-pay_v[before_touch, 2].min()) if before_touch.any() else np.nan,
+        min_separation=float(np.min(seps)),
+        max_tension=float(ten[after].max()),
+        planned_tension=float(ten[~after].max()),
+        final_z={i: round(float(pos[-1, k, 2]), 3) for k, i in enumerate(IDS)},
+        final_thrust={i: round(float(thrust[-1, k]), 3) for k, i in enumerate(IDS)},
+        duration=float(t[off[0]] - t_fault) if off.size else np.inf,
+    )
+
+
+def _check(o: Outcome) -> None:
+    assert o.touchdown_speed < TOUCH_SPEED, o.summary()
+    assert o.min_separation > SEPARATION, o.summary()
+    assert o.max_tension < TENSION_FACTOR * o.planned_tension, o.summary()
+    assert all(z < 0.15 for z in o.final_z.values()), o.summary()
+    assert all(f == 0.0 for f in o.final_thrust.values()), o.summary()
+
+
+async def _wait_down(rec: Recorder, timeout: float) -> None:
+    """Until every drone is on the floor with its motors off for 1 simulated s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        fr = rec.frames[-1]
+        quiet = [f for f in rec.frames[-60:] if f.t_sim >= fr.t_sim - 1.0]
+        if len(quiet) > 10 and all(
+            r.thrust == 0.0 and r.pos[2] < 0.15 for f in quiet for r in f.rows
+        ):
+            return
+        await asyncio.sleep(0.2)
+    raise TimeoutError("the team did not come down")
+
+
+def _kill_station_mid_flight(procs, ports, team: str, bus_poses: bool) -> Outcome:
+    stack = start_stack(
+        procs, ports, MISSION, team, lockstep=True, sitl_extra=FAST, bus_poses=bus_poses
+    )
+    rec = Recorder()
+
+    async def main() -> float:
+        rec.open(stack)
+        await rec.ready()
+        async with connect(stack.endpoint, stack.team, timeout=10.0) as gs:
+            rep = await _preflight(gs)
+            assert rep.ok, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()]
+            await gs.start()
+            await gs.wait_until(lambda s: s.plan_time > 9.0, 120, what="the first pass")
+        t_fault = rec.frames[-1].t_sim
+        procs.procs[0].kill()  # the station
+        await _wait_down(rec, 120)
+        return t_fault
+
+    try:
+        t_fault = asyncio.run(asyncio.wait_for(main(), 300))
+    finally:
+        rec.close()
+    o = _outcome(rec, t_fault)
+    print(o.summary())
+    return o
+
+
+def test_station_killed_mid_flight_the_companions_lower_the_payload_and_land(procs, ports):
+    """SIGKILL of the station in the middle of the first pass, payload airborne, the mocap on the
+    bus from its own relay (here the SITL): every companion holds, then lowers the payload at
+    0.3 m/s on its own (they lost the station together, so they descend together), moves clear
+    of it, and lands."""
+    _check(_kill_station_mid_flight(procs, ports, "sk", bus_poses=True))
+
+
+def test_station_killed_while_it_relays_the_mocap_is_a_navigation_loss(procs, ports):
+    """The same with NatNet through the station (``groundstation sim``'s layout): the station
+    was also every drone's pose relay, so its death is a loss of external navigation, and each
+    flight controller's EKF failsafe lands on its own. Measured, not yet acceptable: the payload
+    lands at ~1 m/s and drones come within centimetres (FAULTS.md); this test holds the team to
+    landing with motors off, and records the rest until the pose path no longer depends on the
+    station (issue 12)."""
+    o = _kill_station_mid_flight(procs, ports, "sn", bus_poses=False)
+    assert all(z < 0.15 for z in o.final_z.values()), o.summary()
+    assert all(f == 0.0 for f in o.final_thrust.values()), o.summary()
