@@ -54,6 +54,7 @@ __all__ = [
     "load_mission_with_positions",
     "parse_mission",
     "parse_mission_with_positions",
+    "read_text",
     "source_map",
 ]
 

@@ -77,11 +77,11 @@ def _int(name: str, lo: int, hi: int) -> st.SearchStrategy[int]:
     """An integer field: biased to the values the flight controller compares it with."""
     special = {
         "target_system": [0, SYSID, SYSID, SYSID, 2],
-        "target_component": [0, M.MAV_COMP_ID_AUTOPILOT1, M.MAV_COMP_ID_AUTOPILOT1, 191],
+        "target_component": [0, *[M.MAV_COMP_ID_AUTOPILOT1] * 3, 191],
         "command": COMMANDS,
         "custom_mode": [0, 2, 4, 5, 9, 17, 20, 99],
         "base_mode": [0, 1, 81, 209, 255],
-        "coordinate_frame": [1, 7, 8, 9, 0],
+        "coordinate_frame": [1, 1, 7, 8, 0],
         "type_mask": [0, 7, 0b111111000, 0b111000111, 0b110111111000, 1 << 7, 255],
         "start_stop": [0, 1, 2],
         "req_stream_id": list(range(13)),
@@ -106,7 +106,10 @@ def _field(name: str, ftype: str, length: int) -> st.SearchStrategy[Any]:
     if name == "q" and length == 4:
         return _mostly(unit_quat, st.lists(f32, min_size=4, max_size=4))
     if ftype in ("float", "double"):
-        one: st.SearchStrategy[Any] = _mostly(st.floats(0, 1), f32) if name == "thrust" else f32
+        usual = (
+            st.floats(0, 1) if name == "thrust" else st.floats(-20, 20) | st.sampled_from(SPECIAL)
+        )
+        one: st.SearchStrategy[Any] = _mostly(usual, f32)  # one in five extreme
     else:
         one = _int(name, *INT_RANGES[ftype])
     return st.lists(one, min_size=length, max_size=length) if length else one
