@@ -130,7 +130,7 @@ def read_text(path: str | Path, max_bytes: int) -> str:
             size = path.stat().st_size if path.is_file() else len(raw)
             raise MissionError([size_issue(max(size, len(raw)), max_bytes)], str(path))
         text = raw.decode("utf-8")
-    except (OSError, UnicodeDecodeError) as e:
+    except (OSError, ValueError) as e:  # UnicodeDecodeError; a NUL in the path
         raise MissionError([MissionIssue("", f"cannot read the file: {e}")], str(path)) from None
     return text.replace("\r\n", "\n").replace("\r", "\n")  # as Path.read_text's newlines
 

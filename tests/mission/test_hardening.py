@@ -204,6 +204,8 @@ def test_size_limit_file(tmp_path: Path) -> None:
     assert f"is {p.stat().st_size} bytes" in str(e.value)
     with pytest.raises(MissionError, match="the limit is 4096"):
         load_mission("/dev/zero", max_bytes=4096)  # never read to the end
+    with pytest.raises(MissionError, match="cannot read the file: embedded null byte"):
+        load_mission("m\x00.yaml")  # a ValueError escaped before
 
 
 # --- every mission in the repository still loads -------------------------------------------------
