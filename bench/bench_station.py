@@ -16,7 +16,9 @@ One process per role, all on loopback, so the station's CPU share is its own pro
   process, so telemetry and mocap agree (preflight);
 - **pose subscriber**: ``gs/<team>/drone/*/pose`` for every drone, as the companions subscribe
   (into a Zenoh ring nobody reads: no Python per message), and the poses of the first, middle
-  and last body of the frame timed: NatNet frame sent → bus pose received (wall clock);
+  and last body of the frame timed (``--timed all``: every body): NatNet frame sent → bus pose
+  received, and end to end, the station's receipt of the frame (the pose's stamp: the bench's
+  frames carry no latency, so it is the station's read time in wall-clock ns) → received;
 - **this process**: the Zenoh API client (``groundstation.client``) that drives the station:
   preflight until it passes, ``takeoff`` (arm, take-off, force control) → PAUSED. PAUSED streams
   the same 50 Hz setpoints as FLYING (``LiveReference.sample`` of every drone each tick; the plan
@@ -26,25 +28,32 @@ Phases: station CPU and pose latency over ``--seconds`` (no API calls); then ``-
 ``status()`` and ``--drones-calls`` ``drones()`` round trips under the same load; then
 ``--decisions`` ``request_formation`` (γ scaled by 0.98, apply=False) on the big mission; then a
 3-drone run on ``tests/e2e/missions/exp1_short.yaml`` flown to FLYING (``start``) for
-``--small-decisions`` formation requests (formation 2, apply=False) during its first pass.
+``--small-decisions`` formation requests (formation 2, apply=False) during its first pass. In
+every window a task on the station's loop sleeps 2 ms over and over and records how late it
+wakes: the loop's longest stall (decisions are computed on a worker thread).
+
+``--compare A,B,...`` runs only the first window (every drone timed) for each ``--what-if``
+variant in turn, ``--repeat`` rounds in alternating order, and prints one table: the pose path's
+alternatives measured end to end (see ``WHAT_IFS``).
 
 **The 30-drone mission** is generated in a temp dir: a ring of drones 1.05 m apart (a grid does
 not validate: the outer drones' cables run under the inner drones' rotor discs during take-off
 and landing), 5.1 m cables, a 0.1 kg payload (the planner lets at most three cables carry it, so
 0.3 kg made two drones tilt 44°), take-off to 2 m, a 1 s hold, landing: 10.5 s of plan. It is
 validated with ``groundstation validate`` (``--no-validate`` skips it; the station validates it
-again when it loads it). Above 8 drones the payload equilibrium leaves the numba kernel for the
-numpy path, whose memory is samples x C(n,3) x n: 2.65 GB and 2.5–30 s (machine load) for this
-plan, 72 GB (refused) for a 10-minute hold; the kernel does the same check in 0.3 s.
+again when it loads it). The payload equilibrium runs in the numba kernel for every team size
+(until 2026-12-18 the numpy path above 8 drones: samples x C(n,3) x n of memory, 2.65 GB and
+2.5–30 s for this plan).
 
 Profiling: ``--profile PATH`` (cProfile of the station's loop thread in the first window, wall
 time; ``--profile-clock cpu`` costs a syscall per call and slows the station ~3x), ``--py-spy
 PATH`` (py-spy's sampled stacks of the station, if py-spy is installed: ``pip install py-spy``).
-``--what-if batched`` is a bench-only experiment: the station's best-effort publishers without
-Zenoh's ``express`` flag (the station's code is not changed).
+``--what-if VARIANT`` runs a variant of the station process (``WHAT_IFS``: express puts as
+before, a shorter GIL switch interval, ...).
 
 Run: python bench/bench_station.py [--drones 30] [--seconds 20] [--rate 120] [--json PATH]
-     [--profile PATH | --py-spy PATH] [--what-if batched] [--no-small] [--no-validate]
+     [--profile PATH | --py-spy PATH] [--what-if VARIANT] [--timed ends|all]
+     [--compare none,express,... [--repeat 2]] [--no-small] [--no-validate]
 """
 
 from __future__ import annotations
@@ -196,10 +205,21 @@ def _serve_pipe(conn, loop: asyncio.AbstractEventLoop, handle, stop: asyncio.Eve
 # --- station process ----------------------------------------------------------------------------
 
 
-def _batched_publishers() -> None:
-    """What-if (``--what-if batched``, bench only): the station's best-effort publishers
-    (poses, setpoints, state streams) declared with ``express=False``, so Zenoh batches them,
-    instead of express (one write per message). Reliable ones are unchanged."""
+WHAT_IFS = ("none", "express", "switch", "express+switch", "batched-all")
+"""``--what-if`` / ``--compare`` variants of the station process (bench only):
+
+- ``none``: the station as shipped (poses and setpoints batched by Zenoh's tx thread);
+- ``express``: poses and setpoints as express puts (``ServiceConfig.express_streams``, the
+  station before the change);
+- ``switch``: ``sys.setswitchinterval(0.001)`` in the station (Python's GIL handed to a waiting
+  thread after 1 ms instead of 5: the mocap thread waits less for the loop's);
+- ``express+switch``: both;
+- ``batched-all``: also the JSON state streams (status, drones, poses) without express."""
+
+
+def _batched_json_streams() -> None:
+    """What-if ``batched-all``: the station's other best-effort publishers (the JSON state
+    streams, through ``AsyncBus.publish``) declared without express as well."""
     import zenoh
 
     from groundstation.bus import session
@@ -221,14 +241,35 @@ def _batched_publishers() -> None:
     session.AsyncBus.publisher = publisher
 
 
+class _LagProbe:
+    """How late the station's loop wakes a 2 ms sleeper: its longest stall in a window."""
+
+    PERIOD = 0.002
+
+    def __init__(self) -> None:
+        self.lags: deque[float] = deque(maxlen=200_000)
+
+    def reset(self) -> None:
+        self.lags = deque(maxlen=200_000)
+
+    async def run(self) -> None:
+        while True:
+            t = time.perf_counter()
+            await asyncio.sleep(self.PERIOD)
+            self.lags.append(time.perf_counter() - t - self.PERIOD)
+
+
 def _station_child(
     mission: str, bus_port: int, natnet_port: int, rate: float, what_if: str, conn
 ) -> None:
     import logging
 
     logging.getLogger("groundstation.station.events").setLevel(logging.ERROR)  # counted instead
-    if what_if == "batched":
-        _batched_publishers()
+    tokens = set(what_if.split("+"))
+    if "switch" in tokens:
+        sys.setswitchinterval(0.001)
+    if "batched-all" in tokens:
+        _batched_json_streams()
     from groundstation.bus.session import hub_config
     from groundstation.station.model import StationConfig
     from groundstation.station.service import MocapMap, ServiceConfig, StationService
@@ -240,11 +281,13 @@ def _station_child(
         mocap_axis="yup",
         mocap_map=MocapMap(payload=None),
         mocap_rate_hz=rate,
+        express_streams="express" in tokens,
     )
     t0 = time.perf_counter()
     svc = StationService(cfg, mission)  # accepts (validates) the mission, as the command does
     accept_s = time.perf_counter() - t0
     prof: dict = {"p": None, "path": None, "c0": {}}
+    probe = _LagProbe()
 
     def counters() -> dict[str, int]:
         st, src = svc.stats, svc._mocap_source.stats
@@ -256,6 +299,8 @@ def _station_child(
             "sp_skipped": st.setpoint_skipped,
             "packets": src.packets,
             "frames": src.frames,
+            "stale_skipped": src.stale_skipped,
+            "drains": src.drains,
             "malformed": sum(src.malformed.values()),
             "api_calls": svc.api.calls,
             "events": svc.model._event_seq,
@@ -266,7 +311,9 @@ def _station_child(
         if cmd == "mark":  # a window starts: empty the samples, zero the counters
             st.pose_latency = deque(maxlen=2_000_000)
             st.api_time = deque(maxlen=100_000)
+            st.decision_time = deque(maxlen=100_000)
             st.setpoint_late_max = 0.0
+            probe.reset()
             prof["c0"] = counters()
             if arg:
                 import cProfile
@@ -291,6 +338,8 @@ def _station_child(
                 "event_kinds": kinds,
                 "pose_latency": np.asarray(st.pose_latency),
                 "api_time": np.asarray(st.api_time),
+                "decision_time": np.asarray(st.decision_time),
+                "loop_lag": np.asarray(probe.lags),
                 "setpoint_late_max": st.setpoint_late_max,
                 "state": svc.model.machine.state.value,
                 **{k: v - prof["c0"][k] for k, v in counters().items()},
@@ -307,7 +356,9 @@ def _station_child(
             task.result()
         conn.send({"ready": True, "accept_s": accept_s})
         _serve_pipe(conn, asyncio.get_running_loop(), handle, stop)
+        lag = asyncio.create_task(probe.run())
         await task
+        lag.cancel()
 
     asyncio.run(main())
 
@@ -580,7 +631,8 @@ class Rig:
             target=_natnet_child,
             args=(self.natnet_port, args.rate, n, self.pos, self.sent, self.stop_mocap),
         )
-        timed = sorted({1, (n + 1) // 2, n})  # first, middle and last body of each frame
+        # first, middle and last body of each frame, or every body
+        timed = list(range(1, n + 1)) if args.timed == "all" else sorted({1, (n + 1) // 2, n})
         self.sub = ctx.Process(target=_subscriber_child, args=(self.bus_port, timed, self.sent, c3))
         self.procs = [self.station, self.fleet, self.mocap, self.sub]
 
@@ -730,6 +782,8 @@ async def _big_run(rig: Rig, n: int, args: argparse.Namespace, out: dict) -> Non
         out["station"] = rig.ask(rig.station_conn, "collect")
         out["fleet"] = rig.ask(rig.fleet_conn, "collect")
         out["poses"] = rig.ask(rig.sub_conn, "collect")
+        if args.compare:
+            return
         # window 2: API round trips under the same load
         rig.ask(rig.station_conn, "mark")
         a = _cpu_window(rig)
@@ -772,6 +826,90 @@ def _run(mission: Path, n: int, args: argparse.Namespace, small: bool) -> dict:
     finally:
         rig.close()
     return out
+
+
+def _compare(mission: Path, args: argparse.Namespace) -> list[dict]:
+    """Window 1 for each ``--compare`` variant, ``--repeat`` rounds, the order alternating."""
+    modes = [m.strip() for m in args.compare.split(",") if m.strip()]
+    bad = [m for m in modes if m not in WHAT_IFS]
+    if bad:
+        raise SystemExit(f"--compare: unknown variants {bad}; choose from {', '.join(WHAT_IFS)}")
+    out = []
+    for r in range(args.repeat):
+        for mode in modes if r % 2 == 0 else modes[::-1]:
+            args.what_if = mode
+            t0 = time.strftime("%H:%M:%S", time.gmtime())
+            big = _run(mission, args.drones, args, small=False)
+            cpu, stn, poses = big["cpu"], big["station"], big["poses"]
+            e2e, src = poses["out_ns"] * 1e-6, poses["src"]
+            lat = stn["pose_latency"] * 1e3
+            th = cpu["threads"]
+            row = {
+                "round": r,
+                "mode": mode,
+                "start_utc": t0,
+                "cpu": 100 * cpu["station"],
+                "loop": 100 * th.get("python (asyncio loop)", 0.0),
+                "tx": 100 * sum(v for k, v in th.items() if "tx" in k),
+                "mocap": 100 * th.get("gs-mocap", 0.0),
+                "in_p50": _pct(lat, 50),
+                "in_p99": _pct(lat, 99),
+                "e2e_p50": _pct(e2e, 50),
+                "e2e_p99": _pct(e2e, 99),
+                "e2e_max": _pct(e2e, 100),
+                "first_p99": _pct(e2e[src == 1], 99),
+                "last_p99": _pct(e2e[src == args.drones], 99),
+                "received": len(e2e),
+                "expected": args.drones * stn["frames"],
+                "stale": stn["stale_skipped"],
+                "lag_max": 1e3 * _pct(stn["loop_lag"], 100),
+                "machine": cpu["machine_busy"],
+                "load": cpu["load"][0],
+            }
+            out.append(row)
+            print(
+                f"[{t0}] {mode:<15} cpu {row['cpu']:.1f} % (loop {row['loop']:.1f}, tx "
+                f"{row['tx']:.1f}), end to end p50/p99 {row['e2e_p50']:.3f}/"
+                f"{row['e2e_p99']:.3f} ms, machine {row['machine']:.2f} cores",
+                flush=True,
+            )
+    return out
+
+
+def _compare_table(rows: list[dict]) -> None:
+    cols = (
+        ("mode", "mode", "{}"),
+        ("round", "round", "{}"),
+        ("UTC", "start_utc", "{}"),
+        ("CPU %", "cpu", "{:.1f}"),
+        ("loop %", "loop", "{:.1f}"),
+        ("Zenoh tx %", "tx", "{:.1f}"),
+        ("mocap %", "mocap", "{:.1f}"),
+        ("in station p50/p99 ms", None, ""),
+        ("end to end p50/p99/max ms", None, ""),
+        ("first/last body p99 ms", None, ""),
+        ("poses received/sent", None, ""),
+        ("stale skipped", "stale", "{}"),
+        ("loop lag max ms", "lag_max", "{:.1f}"),
+        ("machine busy (cores)", "machine", "{:.2f}"),
+        ("load", "load", "{:.2f}"),
+    )
+    print("| " + " | ".join(c[0] for c in cols) + " |")
+    print("|" + "---|" * len(cols))
+    for r in rows:
+        cells = []
+        for name, key, fmt in cols:
+            if key is not None:
+                cells.append(fmt.format(r[key]))
+            elif name.startswith("in station"):
+                cells.append(f"{r['in_p50']:.3f} / {r['in_p99']:.3f}")
+            elif name.startswith("end to end"):
+                cells.append(f"{r['e2e_p50']:.3f} / {r['e2e_p99']:.3f} / {r['e2e_max']:.1f}")
+            elif name.startswith("first"):
+                cells.append(f"{r['first_p99']:.3f} / {r['last_p99']:.3f}")
+            else:
+                cells.append(f"{r['received']} / {r['expected']}")
+        print("| " + " | ".join(cells) + " |")
 
 
 # --- per-operation costs -----------------------------------------------------------------------
@@ -962,7 +1100,7 @@ def _report(big: dict, small: dict | None, meta: dict, args: argparse.Namespace)
             f"drones {', '.join(map(str, timed))}",
         )
     )
-    for i in timed:
+    for i in timed if len(timed) <= 3 else (timed[0], timed[len(timed) // 2], timed[-1]):
         x = tot[src == i]
         rows.append(
             (
@@ -973,9 +1111,33 @@ def _report(big: dict, small: dict | None, meta: dict, args: argparse.Namespace)
         )
     rows.append(
         (
-            "  of which pose stamp (station rx) → received p50/p99",
-            f"{_ms(outp, 50, 1e-6)} / {_ms(outp, 99, 1e-6)}",
+            "pose end to end: station rx → subscriber p50/p99/max ms",
+            f"{_ms(outp, 50, 1e-6)} / {_ms(outp, 99, 1e-6)} / {_ms(outp, 100, 1e-6)}",
+            f"{len(timed)} drones timed",
+        )
+    )
+    if len(timed) > 1:
+        first, last = outp[src == timed[0]], outp[src == timed[-1]]
+        rows.append(
+            (
+                f"  drone {timed[0]} / drone {timed[-1]} (first / last of a frame) p99 ms",
+                f"{_ms(first, 99, 1e-6)} / {_ms(last, 99, 1e-6)}",
+                "",
+            )
+        )
+    rows.append(
+        (
+            "stale frames skipped / socket drains",
+            f"{stn['stale_skipped']} / {stn['drains']}",
             "",
+        )
+    )
+    lag = stn["loop_lag"]
+    rows.append(
+        (
+            "station loop lag (2 ms sleeper) p99 / max ms",
+            f"{_ms(lag, 99)} / {_ms(lag, 100)}",
+            "window 1",
         )
     )
     sp = big["fleet"]["setpoints"]
@@ -1046,8 +1208,22 @@ def _report(big: dict, small: dict | None, meta: dict, args: argparse.Namespace)
         rows.append(
             (
                 f"  setpoint ticks skipped during the {n}-drone decisions",
-                f"{ds['sp_skipped']} (latest {1e3 * ds['setpoint_late_max']:.0f} ms)",
+                f"{ds['sp_skipped']} (latest {1e3 * ds['setpoint_late_max']:.1f} ms)",
                 f"of {ds['sp_ticks'] + ds['sp_skipped']}",
+            )
+        )
+        rows.append(
+            (
+                f"  station loop lag during the {n}-drone decisions p99 / max ms",
+                f"{_ms(ds['loop_lag'], 99)} / {_ms(ds['loop_lag'], 100)}",
+                f"window {big['decisions_cpu']['wall']:.1f} s",
+            )
+        )
+        rows.append(
+            (
+                "  poses relayed in that window / expected",
+                f"{ds['relayed']} / {n * args.rate * big['decisions_cpu']['wall']:.0f}",
+                "",
             )
         )
     for label, key in (
@@ -1132,7 +1308,7 @@ def main() -> None:
     ap.add_argument("--telemetry-hz", type=float, default=20.0)
     ap.add_argument("--status-calls", type=int, default=500)
     ap.add_argument("--drones-calls", type=int, default=200)
-    ap.add_argument("--decisions", type=int, default=3, help="formation requests, big mission")
+    ap.add_argument("--decisions", type=int, default=30, help="formation requests, big mission")
     ap.add_argument("--small-decisions", type=int, default=50, help="… on the 3-drone mission")
     ap.add_argument("--no-small", action="store_true", help="skip the 3-drone run")
     ap.add_argument("--no-validate", action="store_true", help="skip `groundstation validate`")
@@ -1157,11 +1333,26 @@ def main() -> None:
     )
     ap.add_argument(
         "--what-if",
-        choices=("none", "batched"),
+        choices=WHAT_IFS,
         default="none",
-        help="bench-only experiment on the station process: batched = its best-effort "
-        "publishers without Zenoh's express flag (the station's code is not changed)",
+        help="a variant of the station process (WHAT_IFS in the source): express = poses and "
+        "setpoints as express puts (as before), switch = a 1 ms GIL switch interval, "
+        "batched-all = the JSON streams batched too",
     )
+    ap.add_argument(
+        "--timed",
+        choices=("ends", "all"),
+        default="ends",
+        help="drones whose poses the subscriber times: the first, middle and last body of a "
+        "frame, or all of them",
+    )
+    ap.add_argument(
+        "--compare",
+        metavar="A,B,...",
+        help="only window 1 (pose path and CPU, every drone timed), for each of these "
+        "--what-if variants in turn, --repeat times (alternating); a table at the end",
+    )
+    ap.add_argument("--repeat", type=int, default=2, help="rounds of --compare")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     t_start = time.monotonic()
@@ -1207,6 +1398,22 @@ def main() -> None:
         print(f"groundstation validate {mission.name}: {first} ({meta['validate_s']:.1f} s)")
         if r.returncode != 0:
             raise SystemExit(r.stdout[-3000:] + r.stderr[-3000:])
+    if args.compare:
+        args.timed = "all"
+        rows = _compare(mission, args)
+        meta["probe_end_ms"] = speed_probe()
+        meta["load_end"] = os.getloadavg()
+        print(
+            f"--compare: {args.drones} drones, NatNet {args.rate:.0f} Hz, {args.seconds:.0f} s "
+            f"windows; speed probe {probe0:.2f} → {meta['probe_end_ms']:.2f} ms"
+        )
+        _compare_table(rows)
+        if args.json:
+            Path(args.json).write_text(json.dumps(_jsonable({"meta": meta, "compare": rows})))
+        if not args.keep:
+            mission.unlink()
+            tmp.rmdir()
+        return
     big = _run(mission, args.drones, args, small=False)
     small = None if args.no_small else _run(SMALL_MISSION, 3, args, small=True)
     meta["probe_end_ms"] = speed_probe()

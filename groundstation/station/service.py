@@ -17,7 +17,11 @@ One process beside the mocap system. It
   streams (status, drones, poses, events, decisions).
 
 Commands, acks, events and decisions travel reliably (BLOCK, INTERACTIVE_HIGH); setpoints, poses
-and the state streams at DATA priority with DROP (the newest wins). The clock is injected.
+and the state streams at DATA priority with DROP (the newest wins). Poses and setpoints are not
+express: Zenoh's transmission thread batches what is queued when it wakes, instead of one write
+per message on the calling thread (30 poses of a frame: ~0.1 ms of puts instead of 1.7–3.3 ms;
+``ServiceConfig.express_streams`` restores express puts; figures in BENCHMARKS.md). The clock is
+injected.
 
 **Lockstep** (``ServiceConfig.lockstep``, with ``groundstation sitl --lockstep``): the station's
 clock is the simulation's, ``gs/<team>/sim/clock``. The model is built at the first tick; every
@@ -110,6 +114,10 @@ class ServiceConfig:
     """m/s: a mocap jump faster than this is an outlier (rejected, counted)."""
     lockstep: bool = False
     """Take the clock from the lockstep SITL's ``gs/<team>/sim/clock`` (module docstring)."""
+    express_streams: bool = False
+    """Poses and setpoints as express puts (each written at once by the calling thread) instead
+    of batched by Zenoh's transmission thread (module docstring). Lockstep sends them
+    reliably (express) either way."""
 
 
 @dataclass
@@ -157,6 +165,17 @@ class _BusOutbox:
         self.svc._status_dirty = True
 
 
+def _name_os_thread(name: str) -> None:
+    """Name the calling thread as ``top -H`` and ``/proc/<pid>/task/*/comm`` show it (Linux's
+    PR_SET_NAME, 15 bytes); elsewhere nothing."""
+    with contextlib.suppress(Exception):
+        import ctypes
+        import sys
+
+        if sys.platform.startswith("linux"):
+            ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)
+
+
 class _WorkerRunner:
     """The model's :class:`~groundstation.station.model.JobRunner`: the service's worker."""
 
@@ -197,8 +216,12 @@ class StationService:
         self.model: StationModel = None  # type: ignore[assignment]
         self.api: StationApi = None  # type: ignore[assignment]
         self._sp_stampers: dict[int, c.Stamper] = {}
+        self._stream_pubs: dict[str, Callable[[bytes], None]] = {}
+        self._declared: list[Any] = []
+        """Publishers declared here (not through the bus's cache), undeclared at the end."""
         self._pose_stampers: dict[int, c.Stamper] = {}
         self._health: dict[int, Any] = {}
+        self._relays: dict[int, tuple[Any, c.Stamper, Callable[[bytes], None]]] = {}
         self._status_dirty = True
         self._queryable = None
         self._mocap_source = None
@@ -222,6 +245,37 @@ class StationService:
                 reliable=reliable,
             )
 
+    def _put_stream(self, key: str, data: bytes) -> None:
+        """A pose or setpoint: DROP at DATA priority, batched by Zenoh (reliable in lockstep,
+        express with ``express_streams``). Each key is put from one thread only (poses from the
+        mocap thread, setpoints from the loop)."""
+        self._stream_sender(key)(data)
+
+    def _stream_sender(self, key: str) -> Callable[[bytes], None]:
+        """What :meth:`_put_stream` calls for ``key`` (cached: one declared publisher a key)."""
+        send = self._stream_pubs.get(key)
+        if send is None:
+            if self.cfg.lockstep or self.cfg.express_streams:
+                reliable = self.cfg.lockstep
+                bus = self.bus
+
+                def send(data: bytes) -> None:
+                    bus.publish(key, data, reliable=reliable)
+
+            else:
+                import zenoh
+
+                pub = self.bus.session.declare_publisher(
+                    key,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    priority=zenoh.Priority.DATA,
+                    express=False,
+                )
+                self._declared.append(pub)
+                send = pub.put
+            self._stream_pubs[key] = send
+        return send
+
     def _publish_setpoints(self, now: float) -> None:
         out = self.model.setpoints(now)
         if out is None:
@@ -241,7 +295,7 @@ class StationService:
             except c.CodecError as e:
                 log.error("setpoint for drone %d not sent: %s", i, e)
                 continue
-            self.bus.publish(keys.setpoint_key(self.team, i), data, reliable=self.cfg.lockstep)
+            self._put_stream(keys.setpoint_key(self.team, i), data)
 
     # --- lockstep clock ---------------------------------------------------------------------------
 
@@ -397,7 +451,12 @@ class StationService:
         """The loop: ``job.run()`` on the decisions' worker thread, then ``done(job, now)`` on
         the loop (in lockstep the clock is held meanwhile)."""
         if self._decisions is None:
-            self._decisions = ThreadPoolExecutor(1, thread_name_prefix="decisions")
+            self._decisions = ThreadPoolExecutor(
+                1,
+                thread_name_prefix="decisions",
+                initializer=_name_os_thread,
+                initargs=("gs-decisions",),
+            )
         self._computing += 1
         fut = self._loop.run_in_executor(self._decisions, job.run)
 
@@ -472,12 +531,30 @@ class StationService:
             self._health[drone] = h
         return h
 
+    def _relay_ctx(self, drone: int) -> tuple[Any, c.Stamper, Callable[[bytes], None]]:
+        """The mocap thread's per-drone state: health, pose stamper, the put of its pose key
+        (built once)."""
+        ctx = self._relays.get(drone)
+        if ctx is None:
+            ctx = (
+                self._health_of(drone),
+                self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns)),
+                self._stream_sender(keys.pose_key(self.team, drone)),
+            )
+            self._relays[drone] = ctx
+        return ctx
+
     def _on_samples(self, samples: list) -> None:
         """The mocap thread: one frame's samples. Each accepted drone pose is relayed at once
         (the pose path never waits for the station's loop); the bookkeeping goes to the loop."""
         relay = self.cfg.mocap not in ("bus", "none")
+        lockstep = self.cfg.lockstep
         mmap = self.cfg.mocap_map
-        now = self.clock()
+        ids = self._ids
+        stats = self.stats
+        clock = self.clock
+        put = self._put_stream
+        now = clock()
         wall = self.wall_ns()
         book: list[tuple[int, Any]] = []
         payload = None
@@ -487,27 +564,27 @@ class StationService:
                     payload = s.pos
                     if relay:
                         st = self._pose_stampers.setdefault(0, c.Stamper(0, self.wall_ns))
-                        self.bus.publish(keys.payload_pose_key(self.team), st.encode(c.Pose(s.pos)))
+                        put(keys.payload_pose_key(self.team), st.encode(c.Pose(s.pos)))
                 continue
             drone = mmap.drone_of(s.body_id, s.name)
-            if drone is None or drone not in self._ids:
-                self.stats.unmapped_bodies += 1
+            if drone is None or drone not in ids:
+                stats.unmapped_bodies += 1
                 continue
-            if not self._health_of(drone).update(s, now):
-                self.stats.poses_rejected += 1
+            health, st, send = self._relay_ctx(drone)
+            if not health.update(s, now):
+                stats.poses_rejected += 1
                 continue
             if relay and s.valid:
-                st = self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns))
-                if self.cfg.lockstep:  # the simulated mocap's stamp is the measurement's time
+                if lockstep:  # the simulated mocap's stamp is the measurement's time
                     stamp = round(s.t_mocap * 1e9)
                 else:
                     age = max(now - s.t_rx, 0.0) + max(s.latency, 0.0)  # measurement time
                     stamp = wall - int(age * 1e9)
                 data = c.encode(c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=stamp)
                 st.seq = (st.seq + 1) & 0xFFFFFFFF
-                self.bus.publish(keys.pose_key(self.team, drone), data, reliable=self.cfg.lockstep)
-                self.stats.poses_relayed += 1
-                self.stats.pose_latency.append(self.clock() - s.t_rx)
+                send(data)
+                stats.poses_relayed += 1
+                stats.pose_latency.append(clock() - s.t_rx)
             book.append((drone, s))
         self._to_loop(self._book, book, payload, now)
 
@@ -561,6 +638,7 @@ class StationService:
         self._mocap_stop = threading.Event()
 
         def main() -> None:
+            _name_os_thread("gs-mocap")
             asyncio.run(self._mocap_main(source, started, self._mocap_stop))
 
         self._mocap_thread = threading.Thread(target=main, name="mocap", daemon=True)
@@ -693,6 +771,11 @@ class StationService:
                 self._queryable.undeclare()
             if self._decisions is not None:
                 self._decisions.shutdown(wait=False, cancel_futures=True)
+            for pub in self._declared:
+                with contextlib.suppress(Exception):
+                    pub.undeclare()
+            self._declared.clear()
+            self._stream_pubs.clear()
             self.bus.close()
 
 
