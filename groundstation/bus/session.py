@@ -49,6 +49,23 @@ class BusConfig:
     extra: dict[str, Any] = field(default_factory=dict)
     """More ``insert_json5`` settings, path → JSON-able value."""
 
+    @classmethod
+    def from_file(cls, path: str | Path) -> BusConfig:
+        """Exactly the Zenoh JSON5 config file ``path``: its mode, endpoints, TLS or usrpwd
+        authentication and access control (e.g. a role's ``zenoh.json5`` from ``groundstation
+        secure init``, :mod:`groundstation.secure`); multicast scouting is still forced off.
+
+        The file is parsed here, so a missing or malformed one fails now with its path
+        (``FileNotFoundError``, ``ValueError``) rather than when the session opens."""
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"no Zenoh config file {p}")
+        try:
+            zenoh.Config.from_file(str(p))
+        except zenoh.ZError as e:
+            raise ValueError(f"{p}: not a valid Zenoh config: {e}") from None
+        return cls(config_file=p)
+
     def to_zenoh(self) -> zenoh.Config:
         """Build the zenoh.Config (multicast scouting always off)."""
         if self.config_file is not None:
