@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "companion": ("companion", "run one drone's companion-computer controller process"),
     "fly": ("fly", "fly a mission once through a running station (upload, preflight, start)"),
     "log": ("log", "read flight recordings (MCAP): info, export to CSV, check and repair"),
+    "secure": ("secure", "bus security: a CA, per-role certificates and access-controlled configs"),
 }
 
 

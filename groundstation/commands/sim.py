@@ -11,6 +11,14 @@ Then it prints the client endpoint and waits: drive the team from a script
 (``examples/fly_mission.py``), a notebook (``groundstation.client.connect_sync``) or, with
 ``--fly``, let this command fly the mission once (preflight, start, the plan, landing) and exit.
 Every process's lines are prefixed with its name; Ctrl-C lands an airborne team, then stops all.
+
+``--secure DIR`` runs the same stack on the secure bus of ``groundstation secure init DIR``: each
+process gets its role's Zenoh config (mutual TLS or usrpwd, access control) as ``--bus``, the
+station listens on the directory's endpoint (its port, not ``--bus-port``), and the team and drones
+must be the directory's. ``--secure`` without DIR makes a fresh TLS directory for this mission in a
+temporary folder, removed at exit. The console and ``--fly`` take an endpoint, not a config file,
+so they get the TLS files in the endpoint's ``#`` metadata (their role, without its own access
+control); a usrpwd directory cannot be used with them (``--no-console``, no ``--fly``).
 """
 
 from __future__ import annotations
@@ -18,9 +26,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -52,6 +62,16 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--console-port", type=int, default=8080, help="browser console's port on 127.0.0.1"
     )
+    p.add_argument(
+        "--secure",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="DIR",
+        help="run on the secure bus of `groundstation secure init DIR` (each process with its "
+        "role's Zenoh config: mutual TLS, access control); without DIR, a fresh one in a "
+        "temporary folder, removed at exit",
+    )
 
 
 def _exe() -> list[str]:
@@ -59,17 +79,28 @@ def _exe() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.cli"]
 
 
+def _bus_args(flag: str, hub: str, bus: Path | str | None) -> list[str]:
+    """``flag hub`` on the open bus, or ``--bus FILE`` (the file has the endpoints)."""
+    return ["--bus", str(bus)] if bus is not None else [flag, hub]
+
+
 def station_argv(
-    mission: Path | str, team: str, hub: str, natnet_port: int, lockstep: bool = False
+    mission: Path | str,
+    team: str,
+    hub: str,
+    natnet_port: int,
+    lockstep: bool = False,
+    *,
+    bus: Path | str | None = None,
 ) -> list[str]:
-    """``groundstation station`` as the simulated stack runs it (NatNet from the SITL)."""
+    """``groundstation station`` as the simulated stack runs it (NatNet from the SITL);
+    ``bus``: its Zenoh config file (the secure stack) instead of listening on ``hub``."""
     return [
         "station",
         str(mission),
         "--team",
         team,
-        "--bus-listen",
-        hub,
+        *_bus_args("--bus-listen", hub, bus),
         "--mocap",
         f"natnet:{natnet_port}",
         "--mocap-server",
@@ -86,8 +117,10 @@ def sitl_argv(
     natnet_port: int,
     seed: int = 0,
     *extra: str,
+    bus: Path | str | None = None,
 ) -> list[str]:
-    """``groundstation sitl``: NatNet out, no bus poses (the station relays them)."""
+    """``groundstation sitl``: NatNet out, no bus poses (the station relays them); ``bus``: its
+    Zenoh config file instead of connecting to ``hub``."""
     return [
         "sitl",
         str(mission),
@@ -98,8 +131,7 @@ def sitl_argv(
         "--no-bus-poses",
         "--seed",
         str(seed),
-        "--bus-connect",
-        hub,
+        *_bus_args("--bus-connect", hub, bus),
         "--team",
         team,
         *extra,
@@ -107,8 +139,17 @@ def sitl_argv(
 
 
 def companion_argv(
-    mission: Path | str, team: str, hub: str, drone: int, fc_port: int, lockstep: bool = False
+    mission: Path | str,
+    team: str,
+    hub: str,
+    drone: int,
+    fc_port: int,
+    lockstep: bool = False,
+    *,
+    bus: Path | str | None = None,
 ) -> list[str]:
+    """``groundstation companion --id drone``; ``bus``: its Zenoh config file instead of
+    connecting to ``hub``."""
     fc = f"udpout:127.0.0.1:{fc_port}"
     return [
         "companion",
@@ -118,8 +159,7 @@ def companion_argv(
         str(mission),
         "--fc",
         fc,
-        "--bus-connect",
-        hub,
+        *_bus_args("--bus-connect", hub, bus),
         "--team",
         team,
         *(["--lockstep"] if lockstep else []),
@@ -132,27 +172,70 @@ def console_argv(mission: Path | str, team: str, hub: str, port: int) -> list[st
             "--mission", str(mission)]  # fmt: skip
 
 
-def start_processes(args: argparse.Namespace, ids: list[int]) -> list:
-    """Station, SITL, companions (in that order: the hub first), then the console."""
+def start_processes(args: argparse.Namespace, ids: list[int], layout=None) -> list:
+    """Station, SITL, companions (in that order: the hub first), then the console; with
+    ``layout`` (a :class:`groundstation.secure.Layout`) each on its role's secure config."""
     from groundstation.commands._procs import Proc
 
     exe = _exe()
     hub = f"tcp/127.0.0.1:{args.bus_port}"
     m, t = args.mission, args.team
     ls = bool(getattr(args, "lockstep", False))
-    procs = [Proc("station", [*exe, *station_argv(m, t, hub, args.natnet_port, ls)])]
+
+    def bus(role: str) -> Path | None:
+        return None if layout is None else layout.config(role)
+
+    station = station_argv(m, t, hub, args.natnet_port, ls, bus=bus("station"))
+    procs = [Proc("station", [*exe, *station])]
     time.sleep(0.3)
     sitl = sitl_argv(
-        m, t, hub, args.base_port, args.natnet_port, args.seed, *(["--lockstep"] if ls else [])
+        m,
+        t,
+        hub,
+        args.base_port,
+        args.natnet_port,
+        args.seed,
+        *(["--lockstep"] if ls else []),
+        bus=bus("sitl"),
     )
     procs.append(Proc("sitl", [*exe, *sitl]))
     for k, did in enumerate(ids):
         fc = args.base_port + 1 + 10 * k
-        procs.append(Proc(f"companion {did}", [*exe, *companion_argv(m, t, hub, did, fc, ls)]))
+        comp = companion_argv(m, t, hub, did, fc, ls, bus=bus(f"companion-{did}"))
+        procs.append(Proc(f"companion {did}", [*exe, *comp]))
     if not getattr(args, "no_console", True):
         port = getattr(args, "console_port", 8080)
-        procs.append(Proc("console", [*exe, *console_argv(m, t, hub, port)]))
+        endpoint = hub if layout is None else layout.tls_endpoint("console")
+        procs.append(Proc("console", [*exe, *console_argv(m, t, endpoint, port)]))
     return procs
+
+
+def secure_layout(args: argparse.Namespace, ids: list[int], scratch: Path | None):
+    """The secure directory ``--secure`` asks for, checked against this run (team, drones,
+    roles); without DIR a fresh TLS one under ``scratch``. Raises SecureError with the fix."""
+    from groundstation import secure
+
+    if not args.secure:
+        assert scratch is not None
+        return secure.init(scratch / "bus", team=args.team, drones=ids, port=args.bus_port)
+    lay = secure.open_layout(args.secure)
+    if lay.team != args.team:
+        raise secure.SecureError(f"{args.secure} is for team {lay.team}: give --team {lay.team}")
+    missing = [i for i in ids if f"companion-{i}" not in lay.roles]
+    if missing:
+        add = ",".join(map(str, missing))
+        raise secure.SecureError(
+            f"{args.secure} has no companion for drone {add}: "
+            f"groundstation secure add {args.secure} {add}"
+        )
+    if secure.SITL not in lay.roles:
+        raise secure.SecureError(f"{args.secure} has no sitl role (made with --no-sitl)")
+    if lay.auth != "tls" and (args.fly or not args.no_console):
+        raise secure.SecureError(
+            f"{args.secure} is usrpwd: the console and --fly take only an endpoint, which can "
+            "carry TLS files but no password; use a TLS directory, or --no-console without --fly"
+        )
+    return lay
 
 
 def run(args: argparse.Namespace) -> int:
@@ -166,17 +249,46 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:
         print(f"error: cannot read {args.mission}: {e.strerror or e}", file=sys.stderr)
         return 2
-    endpoint = f"tcp/127.0.0.1:{args.bus_port}"
-    procs = start_processes(args, list(mission.ids))
-    rc = 0
-    try:
+    scratch: Path | None = None
+    layout = None
+    if args.secure is not None:
+        from groundstation.secure import SecureError
+
+        if not args.secure:
+            scratch = Path(tempfile.mkdtemp(prefix="gs-secure-"))
+        try:
+            layout = secure_layout(args, list(mission.ids), scratch)
+        except SecureError as e:
+            print(f"error: --secure: {e}", file=sys.stderr)
+            if scratch is not None:
+                shutil.rmtree(scratch, ignore_errors=True)
+            return 2
+        args.bus_port = layout.port
         print(
-            f"[sim] station on {endpoint}, team {args.team}; drive it with\n"
-            f"[sim]   python examples/fly_mission.py --endpoint {endpoint} --team {args.team}\n"
-            f"[sim]   or: from groundstation.client import connect_sync; "
-            f"gs = connect_sync({endpoint!r}, {args.team!r})",
+            f"[sim] secure bus: {layout.directory} ({layout.auth}, access control on, "
+            f"the station on {layout.endpoint})",
             flush=True,
         )
+    endpoint = f"tcp/127.0.0.1:{args.bus_port}" if layout is None else layout.endpoint
+    procs = start_processes(args, list(mission.ids), layout)
+    rc = 0
+    try:
+        if layout is None:
+            print(
+                f"[sim] station on {endpoint}, team {args.team}; drive it with\n"
+                f"[sim]   python examples/fly_mission.py --endpoint {endpoint} --team {args.team}\n"
+                f"[sim]   or: from groundstation.client import connect_sync; "
+                f"gs = connect_sync({endpoint!r}, {args.team!r})",
+                flush=True,
+            )
+        else:
+            client = str(layout.config("client"))
+            print(
+                f"[sim] station on {endpoint}, team {args.team}; drive it with\n"
+                f"[sim]   from groundstation.client import connect_sync; "
+                f"gs = connect_sync(None, {args.team!r}, config_file={client!r})",
+                flush=True,
+            )
         if not args.no_console:
             print(
                 f"[sim] browser console: http://127.0.0.1:{args.console_port} (the [console] "
@@ -186,7 +298,8 @@ def run(args: argparse.Namespace) -> int:
         if args.fly:
             from groundstation.commands.fly import fly_once
 
-            rc = asyncio.run(fly_once(endpoint, args.team, args.startup_timeout))
+            fly_endpoint = endpoint if layout is None else layout.tls_endpoint("client")
+            rc = asyncio.run(fly_once(fly_endpoint, args.team, args.startup_timeout))
         else:
             print("[sim] Ctrl-C lands an airborne team and stops everything", flush=True)
             station = procs[0]
@@ -202,4 +315,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for p in reversed(procs):
             p.stop()
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
     return rc

@@ -147,9 +147,10 @@ class Layout:
             "root_ca_certificate_file": self.role_dir(role) / "ca.crt",
             "connect_certificate_file": self.cert(role),
             "connect_private_key_file": self.key(role),
+            "enable_mtls": "true",  # without it the connecting side sends no certificate
         }
         for p in meta.values():
-            if any(ch in str(p) for ch in "#;="):
+            if any(ch in str(p) for ch in "#;=?"):
                 raise SecureError(f"{p}: a path with '#', ';' or '=' cannot go in an endpoint")
         return f"{self.endpoint}#" + ";".join(f"{k}={v}" for k, v in meta.items())
 
