@@ -50,6 +50,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="wall seconds a participant may take to answer before it is a fault and left out "
         "until it answers again (default 0.5)",
     )
+    parser.add_argument(
+        "--signing-keys",
+        default=None,
+        metavar="DIR",
+        help="MAVLink 2 signing: each vehicle verifies every frame with its key "
+        "DIR/mavlink-<sysid>.key and signs what it sends, as ArduPilot with a key set (unsigned "
+        "and badly signed frames refused and counted, except RADIO_STATUS/RADIO; replays refused)",
+    )
     parser.add_argument("--teams", type=int, default=1, help="copies of the mission's team")
     parser.add_argument("--params", default=None, help="firmware_params directory")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many s")
@@ -187,9 +195,25 @@ def run(args: argparse.Namespace) -> int:
         param_dir=args.params or FIRMWARE_DIR,
         seed=args.seed,
     )
+    keys = None
+    if args.signing_keys:
+        from groundstation.secure.signing import SigningKeyError, load_keys
+
+        try:
+            keys = load_keys(args.signing_keys, sorted({fc.sysid for fc in sim.fcs}))
+        except SigningKeyError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     links = LinkConfig(host=args.host, base_port=args.base_port, stride=args.port_stride)
     barrier = Barrier(sim.n) if args.lockstep else None
-    runner = SitlRunner(sim, links, speed=args.speed, barrier=barrier, lockstep_timeout=timeout)
+    runner = SitlRunner(
+        sim,
+        links,
+        speed=args.speed,
+        barrier=barrier,
+        lockstep_timeout=timeout,
+        signing_keys=keys,
+    )
     cfg = bus_config(args)
     if args.lockstep and cfg is None:
         cfg = bus_config(
@@ -239,6 +263,8 @@ def run(args: argparse.Namespace) -> int:
                 f"  companion udp:{links.host}:{links.port(i, 1)}",
                 flush=True,
             )
+        if keys:
+            print(f"MAVLink signing on every link (keys in {args.signing_keys})", flush=True)
         mode = "mocap-direct" if args.mocap_direct else "external navigation from the companion"
         if publisher is not None:
             where = ", ".join([*cfg.connect, *cfg.listen]) or str(cfg.config_file)
@@ -282,6 +308,12 @@ def run(args: argparse.Namespace) -> int:
                 f"max {1e3 * b.wait_max:.1f} ms), faults {dict(b.faults) or 'none'}",
                 flush=True,
             )
+        from groundstation.secure.signing import REASONS
+
+        for i, v in enumerate(runner.signing):
+            if v is not None and v.stats.refused:
+                refused = {k: n for k, n in v.stats.as_dict().items() if n and k in REASONS}
+                print(f"vehicle {i + 1}: signing refused {refused}", flush=True)
         return 0
 
     try:

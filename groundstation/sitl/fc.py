@@ -96,6 +96,10 @@ class Counters:
     refused: int = 0
     """Out-of-range or non-finite values, unsupported masks and frames."""
     unhandled: int = 0
+    unauthenticated: int = 0
+    """Frames refused by MAVLink signing (counted by the runner; by reason in its verifier)."""
+    peers_refused: int = 0
+    """Datagrams from newcomers the runner's peer table did not admit."""
 
 
 # Streamable messages and REQUEST_DATA_STREAM groups
@@ -943,7 +947,7 @@ class FlightController:
             min(c.wrong_target, 65535),
             min(c.refused, 65535),
             min(c.unhandled, 65535),
-            0,
+            min(c.unauthenticated, 65535),  # errors_count4: refused by signing
         )
 
     def _s_battery(self, now: float) -> MAVLink_message:

@@ -2,9 +2,24 @@
 
 Vehicle i (1-based) serves link 0 (ground control) on ``base_port + stride·(i−1)`` and link 1
 (companion) one port above, on 127.0.0.1 unless told otherwise. Like ArduPilot's ``udpin`` ports
-each endpoint answers whoever sends to it: every address heard from in the last
-``PEER_TIMEOUT`` s receives that link's traffic. Datagrams are decoded one by one; bad ones are
-counted on the vehicle's flight controller.
+each endpoint answers whoever sends to it: every peer heard from in the last ``PEER_TIMEOUT`` s
+receives that link's traffic. Datagrams are decoded one by one; bad ones are counted on the
+vehicle's flight controller.
+
+The peer table cannot be starved: an address becomes a peer only by sending a datagram that
+authenticates it (a decodable message of a known type; with signing, a correctly signed one), and
+only that refreshes it. A newcomer takes a free slot of the ``MAX_PEERS``, or the slot of the peer
+silent longest if that one has been silent ``PEER_SILENT`` s; otherwise it is refused. Refusals
+are counted per endpoint (``peers_refused``: ``invalid`` datagrams from addresses that are not
+peers, ``full`` table) and in the flight controller's ``peers_refused``. Garbage is decoded and
+counted as before, but it never displaces a peer, and nothing is sent to its sender.
+
+Signing (``signing_keys``, or :meth:`SitlRunner.set_signing`; ``groundstation sitl
+--signing-keys DIR``): each vehicle with a key verifies every frame on all its links as ArduPilot
+does once a key is set, with one :class:`~groundstation.secure.signing.Verifier` per vehicle
+(streams shared by its links), and signs everything it sends (link id = link index). Refused
+frames never reach the flight controller; they are counted by reason in the verifier's stats and
+in total in the flight controller's ``unauthenticated`` (SYS_STATUS errors_count4).
 
 :class:`SitlRunner` paces :meth:`SitlSim.step` to the monotonic clock (times ``speed``) against
 absolute deadlines, so timing errors do not accumulate; when it falls more than ``max_lag`` behind
@@ -19,15 +34,23 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from groundstation.sitl.codec import Decoder, Encoder
 from groundstation.sitl.fc import Outgoing
 from groundstation.sitl.lockstep import DEFAULT_TIMEOUT, Barrier
 from groundstation.sitl.sim import SitlSim
 
+if TYPE_CHECKING:
+    from groundstation.secure.signing import Verifier
+
 PEER_TIMEOUT = 30.0
+"""s: a peer silent this long receives nothing more (and leaves the table)."""
+PEER_SILENT = 10.0
+"""s: a peer silent this long gives its slot to a newcomer when the table is full."""
 MAX_PEERS = 8
 MAX_BURST = 8
 """Control periods run back to back before the loop yields to I/O."""
@@ -59,30 +82,60 @@ class Endpoint(asyncio.DatagramProtocol):
         self.runner = runner
         self.vehicle = vehicle
         self.link = link
-        self.decoder = Decoder()
-        self.encoder = Encoder(runner.sim.fcs[vehicle].sysid)
+        signing = runner.signing[vehicle]
+        self.decoder = Decoder(signing)
+        self.encoder = Encoder(runner.sim.fcs[vehicle].sysid, signing=signing, link_id=link)
         self.transport: asyncio.DatagramTransport | None = None
         self.peers: dict[tuple, float] = {}
+        """Address → when it last sent an authenticating datagram (monotonic s)."""
+        self.peers_refused: Counter[str] = Counter()
+        """Datagrams from non-peers not admitted: ``invalid`` (nothing authentic), ``full``."""
         self.rx_datagrams = 0
         self.tx_frames = 0
         self.encode_errors = 0
 
+    def set_signing(self, signing: Verifier | None) -> None:
+        """Verify and sign with ``signing`` from now on (None: neither); peers must then
+        authenticate again."""
+        self.decoder.verifier = signing
+        self.encoder.set_signing(signing, self.link)
+        self.peers.clear()
+
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
+
+    def _admit(self, addr: tuple, now: float) -> bool:
+        """A newcomer that authenticated: a free slot, or the slot of a long-silent peer."""
+        peers = self.peers
+        if len(peers) >= MAX_PEERS:
+            oldest = min(peers, key=peers.__getitem__)
+            if now - peers[oldest] < PEER_SILENT:
+                self.peers_refused["full"] += 1
+                self.runner.sim.fcs[self.vehicle].counters.peers_refused += 1
+                return False
+            del peers[oldest]
+        peers[addr] = now
+        return True
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         self.rx_datagrams += 1
         now = time.monotonic()
-        if addr not in self.peers and len(self.peers) >= MAX_PEERS:
-            oldest = min(self.peers, key=self.peers.__getitem__)
-            del self.peers[oldest]
-        self.peers[addr] = now
         fc = self.runner.sim.fcs[self.vehicle]
-        st = self.decoder.stats
-        bad0, tr0 = st.bad, st.truncated
-        msgs = self.decoder.feed(data)
+        dec = self.decoder
+        st = dec.stats
+        bad0, tr0, un0 = st.bad, st.truncated, st.unauthenticated
+        msgs = dec.feed(data)
         fc.counters.bad_frames += st.bad - bad0
         fc.counters.truncated += st.truncated - tr0
+        fc.counters.unauthenticated += st.unauthenticated - un0
+        if dec.authentic:
+            if addr in self.peers:
+                self.peers[addr] = now
+            else:
+                self._admit(addr, now)
+        elif addr not in self.peers:
+            self.peers_refused["invalid"] += 1
+            fc.counters.peers_refused += 1
         for msg in msgs:
             if msg.get_srcSystem() == fc.sysid and msg.get_srcComponent() == fc.compid:
                 continue  # our own echo
@@ -145,8 +198,11 @@ class SitlRunner:
         max_lag: float = 0.25,
         barrier: Barrier | None = None,
         lockstep_timeout: float = DEFAULT_TIMEOUT,
+        signing_keys: Mapping[int, bytes] | None = None,
     ) -> None:
         self.sim = sim
+        self.signing: list[Verifier | None] = [None] * sim.n
+        """Per vehicle: its verifier and signer (None: no key, nothing signed or checked)."""
         self.links = links or LinkConfig()
         self.speed = float(speed)
         self.max_lag = max_lag
@@ -165,6 +221,25 @@ class SitlRunner:
             for fc in sim.fcs:
                 fc.stamped_nav = True
             sim.mocap_listeners.append(lambda f: barrier.mocap_frame(f.t, f.valid))
+        if signing_keys:
+            self.set_signing(signing_keys)
+
+    def set_signing(self, keys: Mapping[int, bytes] | None) -> None:
+        """MAVLink 2 signing with one key per vehicle, by system id (every vehicle must have
+        one: ``ValueError`` names the missing); None or empty: off. On a running runner, call it
+        on the loop's thread; every link's peers must then authenticate again."""
+        if keys:
+            from groundstation.secure.signing import Verifier
+
+            missing = sorted({fc.sysid for fc in self.sim.fcs} - set(keys))
+            if missing:
+                raise ValueError(f"no signing key for system id(s) {missing}")
+            self.signing = [Verifier(keys[fc.sysid]) for fc in self.sim.fcs]
+        else:
+            self.signing = [None] * self.sim.n
+        for i, row in enumerate(self.endpoints):
+            for ep in row:
+                ep.set_signing(self.signing[i])
 
     async def open(self) -> None:
         """Bind every endpoint."""
