@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
                 days=args.days,
             )
             print(f"created {lay.directory}: {_summary(lay)}")
-            _print_roles(lay, lay.roles)
+            _print_roles(lay, lay.roles, ca=True)
             print(
                 f"run the simulated stack with them: groundstation sim MISSION --secure {args.dir}"
             )
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"restart: {', '.join(changed)}")
         else:
             print(f"{lay.directory}: {_summary(lay)}")
-            _print_roles(lay, lay.roles)
+            _print_roles(lay, lay.roles, ca=True)
     except (secure.SecureError, BusKeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -186,8 +186,8 @@ def _rel(lay, path: Path) -> Path:
         return path
 
 
-def _print_roles(lay, roles: list[str]) -> None:
-    if lay.auth == "tls" and lay.ca_key.exists():
+def _print_roles(lay, roles: list[str], ca: bool = False) -> None:
+    if ca and lay.auth == "tls":
         print(f"  {'ca':<12} {_rel(lay, lay.ca_cert)}, ca.key (0600: keep it offline)")
     for role in roles:
         files = ["zenoh.json5"]

@@ -69,8 +69,9 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="DIR",
         help="run on the secure bus of `groundstation secure init DIR` (each process with its "
-        "role's Zenoh config: mutual TLS, access control); without DIR, a fresh one in a "
-        "temporary folder, removed at exit",
+        "role's Zenoh config: mutual TLS, access control; the station's port is DIR's); "
+        "without DIR, a fresh TLS one for this mission in a temporary folder, removed at exit "
+        "(give --secure after MISSION, or as --secure=DIR)",
     )
 
 
