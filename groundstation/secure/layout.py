@@ -277,6 +277,8 @@ def rotate(layout: Layout, role: str) -> list[str]:
     """A new key (and certificate, or password) for ``role``; every config is rewritten.
     Returns the roles whose files changed (restart those processes, and the station)."""
     entry = layout.manifest["roles"][layout._known(role)]
+    if role == STATION and layout.auth == "usrpwd":
+        raise SecureError("with usrpwd the station has no credentials of its own to rotate")
     entry["generation"] = int(entry["generation"]) + 1
     if layout.auth == "tls":
         entry["identity"] = f"{role}.r{entry['generation']}"

@@ -146,6 +146,14 @@ def test_secure_help_and_bad_arguments(capsys) -> None:
     assert "secure init" in capsys.readouterr().err
 
 
+def test_rotate_refuses_what_it_cannot_rotate(tmp_path, capsys) -> None:
+    secure.init(tmp_path / "bus", auth="usrpwd")
+    assert main(["secure", "rotate", str(tmp_path / "bus"), "station"]) == 2
+    assert "no credentials of its own" in capsys.readouterr().err
+    assert main(["secure", "rotate", str(tmp_path / "bus"), "companion-9"]) == 2
+    assert "no role 'companion-9'" in capsys.readouterr().err
+
+
 def test_show_lists_roles_and_expiry(tmp_path, capsys) -> None:
     secure.init(tmp_path / "bus", drones=[1], port=7997)
     capsys.readouterr()
