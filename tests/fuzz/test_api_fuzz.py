@@ -32,7 +32,7 @@ from tests.fuzz.harness import Budget, Tally, budgets, fuzz
 from tests.fuzz.missions import mission_texts, values
 from tests.station.conftest import MISSION, Rig, make_rig
 
-CODES = {"bad_request", "version", "refused", "invalid_mission", "unknown_verb"}
+CODES = {"bad_request", "version", "refused", "invalid_mission", "unknown_verb", "conflict", "busy"}
 """Documented refusals; ``internal`` is not among them."""
 STATES = ("idle", "ready", "paused", "flying")
 
