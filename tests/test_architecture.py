@@ -19,6 +19,7 @@ SHELLS = (
     "station",
     "console",
     "recorder",
+    "secure",
 )
 IMPURE = {"time", "socket", "asyncio", "threading", "subprocess", "zenoh", "pymavlink", "viser"}
 
