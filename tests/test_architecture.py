@@ -81,7 +81,9 @@ def _groundstation_imports(folder: str) -> list[tuple[str, str]]:
         ("station", {"core", "mission", "bus", "mocap", "station", "recorder"}),
         ("client", {"bus", "client"}),
         ("mocap", {"mocap", "bus"}),
-        ("companion", {"core", "bus", "companion"}),
+        # secure: the companion loads its MAVLink signing key (secure/signing.py, stdlib only)
+        ("companion", {"core", "bus", "companion", "secure"}),
+        ("secure", {"bus", "secure"}),
         # the flight recorder takes the station's values duck-typed: it imports no shell
         ("recorder", {"core", "recorder"}),
     ],
