@@ -57,9 +57,12 @@ def base_rig(state: str) -> Rig:
 @functools.cache
 def files() -> list[str]:
     """Paths for load_mission: a mission, too big, not UTF-8, a directory, missing."""
+    import atexit
+    import shutil
     import tempfile
 
     d = Path(tempfile.mkdtemp(prefix="fuzz-api-"))
+    atexit.register(shutil.rmtree, d, True)
     (d / "big.yaml").write_text(MISSION.read_text() + "#" * (api.MAX_MISSION_BYTES + 1))
     (d / "latin1.yaml").write_bytes("name: é\n".encode("latin-1"))
     return [str(MISSION), str(d / "big.yaml"), str(d / "latin1.yaml"), str(d), str(d / "none")]
