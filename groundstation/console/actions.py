@@ -48,6 +48,10 @@ JOGS: dict[str, tuple[int, float]] = {
     "+z": (2, 1.0),
 }
 """Jog button → (axis, sign)."""
+ASK_AGAIN = ("conflict", "busy")
+"""Station refusal codes that mean "ask again": its reference changed while it checked, the
+check came back too late, or too many checks are queued. A preview asks again; an apply is
+refused and says so (the operator presses it again)."""
 PREVIEW_INTERVAL = 0.125
 """s, the shortest time between two formation checks sent while dragging (8 a second). The
 station checks on its loop: 12-30 checks a second for 20 s stalled its pose relay long enough
@@ -491,7 +495,9 @@ class ConsoleActions:
             dec = self.station.goto(target, duration=duration, apply=False)
             return Preview(rev, dec, t_request=t0, t_answer=self.clock(), kind="goto")
         except ApiError as e:
-            return Preview(rev, None, e.info.message, tuple(e.reasons), t0, self.clock(), "goto")
+            again = e.code in ASK_AGAIN
+            msg, why = e.info.message, tuple(e.reasons)
+            return Preview(rev, None, msg, why, t0, self.clock(), "goto", retry=again)
         except (StationTimeout, TimeoutError, TransportError) as e:
             return Preview(rev, None, f"no answer: {e}", (), t0, self.clock(), "goto")
 
@@ -513,7 +519,8 @@ class ConsoleActions:
             dec = self.station.request_formation(gammas, blend=blend, apply=False)
             pv = Preview(rev, dec, t_request=t0, t_answer=self.clock())
         except ApiError as e:
-            pv = Preview(rev, None, e.info.message, tuple(e.reasons), t0, self.clock())
+            again = e.code in ASK_AGAIN
+            pv = Preview(rev, None, e.info.message, tuple(e.reasons), t0, self.clock(), retry=again)
         except (StationTimeout, TimeoutError, TransportError) as e:
             pv = Preview(rev, None, f"no answer: {e}", (), t0, self.clock())
         self.model.set_preview(pv)

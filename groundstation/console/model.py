@@ -197,6 +197,9 @@ class Preview:
     t_request: float = 0.0
     t_answer: float = 0.0
     kind: Literal["formation", "goto"] = "formation"
+    retry: bool = False
+    """The station said "ask again" (busy, or its reference changed during the check): shown,
+    but no answer; the preview worker asks again."""
 
 
 @dataclass
@@ -606,7 +609,8 @@ class ConsoleModel:
             ed = self.edit
             if ed is None:
                 return None
-            if self.preview is not None and self.preview.rev == ed.rev:
+            pv = self.preview
+            if pv is not None and pv.kind == "formation" and pv.rev == ed.rev and not pv.retry:
                 return None
             return ed.rev, dict(ed.gammas), self.blend
 
@@ -716,7 +720,7 @@ class ConsoleModel:
             if g is None:
                 return None
             p = self.preview
-            if p is not None and p.kind == "goto" and p.rev == g.rev:
+            if p is not None and p.kind == "goto" and p.rev == g.rev and not p.retry:
                 return None
             return g.rev, g.target, g.duration
 

@@ -499,14 +499,24 @@ def _verdict_html(snap: Snapshot) -> str:
     if pv is None or pv.rev != ed.rev:
         return "<div class='gs-verdict gs-pending' style='color:#666'><b>checking…</b></div>"
     if pv.decision is None:
-        why = "".join(f"<li>{_esc(r)}</li>" for r in pv.reasons[:6])
-        return (
-            f"<div class='gs-verdict gs-refused' style='color:#c62828'><b>cannot check: "
-            f"{_esc(pv.error)}</b><ul>{why}</ul></div>"
-        )
+        return _no_verdict("gs-verdict", pv)
     d = pv.decision
     pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m ({d.payload_lift:+.2f})"
     return _decision_html("gs-verdict", d, f"payload z {pay}")
+
+
+def _no_verdict(cls: str, pv: Any) -> str:
+    """The station did not check: it refused (shown red) or said to ask again (grey)."""
+    if pv.retry:
+        return (
+            f"<div class='{cls} gs-pending' style='color:#666'><b>checking…</b> (the station: "
+            f"{_esc(pv.error)})</div>"
+        )
+    why = "".join(f"<li>{_esc(r)}</li>" for r in pv.reasons[:6])
+    return (
+        f"<div class='{cls} gs-refused' style='color:#c62828'><b>cannot check: "
+        f"{_esc(pv.error)}</b><ul>{why}</ul></div>"
+    )
 
 
 def _decision_html(cls: str, d: Any, first: str) -> str:
@@ -561,11 +571,7 @@ def _goto_verdict(snap: Snapshot, movable: bool) -> str:
     if pv is None or pv.rev != g.rev:
         return "<div class='gs-goto gs-pending' style='color:#666'><b>checking…</b></div>"
     if pv.decision is None:
-        why = "".join(f"<li>{_esc(r)}</li>" for r in pv.reasons[:6])
-        return (
-            f"<div class='gs-goto gs-refused' style='color:#c62828'><b>cannot check: "
-            f"{_esc(pv.error)}</b><ul>{why}</ul></div>"
-        )
+        return _no_verdict("gs-goto", pv)
     d = pv.decision
     dist = float(np.linalg.norm(np.subtract(g.target, g.base)))
     pay = "–" if d.payload_pos is None else f"{d.payload_pos[2]:.2f} m"

@@ -528,3 +528,33 @@ def test_land_all_is_for_every_browser_the_rest_for_the_controller(
     wait_for(lambda: live.state() in (TeamState.LANDING, TeamState.LANDED), 10, "landing")
     console.draw()
     assert not ctl.panels.land_all.disabled and not obs.panels.land_all.disabled
+
+
+def test_a_preview_the_station_says_to_ask_again_is_asked_again(
+    console: ConsoleApp, live: LiveStation
+) -> None:
+    """The station refuses a check with code conflict (its reference changed meanwhile) or busy
+    (too many queued): the verdict stays 'checking…' and the next check asks again."""
+    from groundstation.bus.api import ApiError, ErrorInfo
+
+    b = _panels(console)
+    airborne(live, console)
+    console.draw()
+    real = console.station.request_formation
+    calls = []
+
+    def once_conflict(*a, **kw):
+        calls.append(a)
+        if len(calls) == 1:
+            raise ApiError(ErrorInfo(code="conflict", message="the formation changed: ask again"))
+        return real(*a, **kw)
+
+    console.station.request_formation = once_conflict  # type: ignore[method-assign]
+    b.panels.gammas[2].value = WIDEN
+    pv = console.actions.check_now()
+    assert pv.retry and console.model.pending()
+    console.draw()
+    assert "checking" in b.panels.verdict.content and "ask again" in b.panels.verdict.content
+    pv = console.actions.check_now()
+    assert pv.decision is not None and pv.decision.accepted and not console.model.pending()
+    assert len(calls) == 2
