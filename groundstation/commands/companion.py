@@ -63,6 +63,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="simulation (groundstation sitl --lockstep): the flight controller's time_boot is "
         "the clock of every timer, and the force loop steps once per state, never on a deadline",
     )
+    parser.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing with the vehicle's 32-byte key (the flight controller's): sign "
+        "everything sent to it and take only correctly signed frames from it",
+    )
     parser.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -71,6 +78,15 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.companion.process import Companion, CompanionConfig
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING)
+    key = None
+    if args.signing_key:
+        from groundstation.secure.signing import SigningKeyError, load_key
+
+        try:
+            key = load_key(args.signing_key)
+        except SigningKeyError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     host, port = args.fc or ("127.0.0.1", 14551 + 10 * (args.id - 1))
     if args.bus:
         bus = BusConfig(
@@ -95,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep=args.lockstep,
         descent_rate=args.descent_rate,
         wait_after=args.wait_after or None,
+        signing_key=key,
     )
     if args.mission:
         from groundstation.mission import MissionError

@@ -62,6 +62,18 @@ Commands are idempotent per (sender, seq), so the station may retry until it has
 
 Commands, acks and events go on the bus reliably (``AsyncBus.publish(reliable=True)``); poses,
 telemetry and the observer estimates as best-effort streams.
+
+MAVLink 2 signing (``signing_key``, ``groundstation companion --signing-key FILE``; the flight
+controller has the same key, e.g. ``groundstation sitl --signing-keys DIR``): everything sent to
+the flight controller is signed (link id ``SIGNING_LINK_ID``, the timestamp kept on the wall
+clock), the 400 Hz SET_ATTITUDE_TARGET included (``_mavfast`` signs as pymavlink does), and sent
+while the encoder's lock is held, so frames leave both threads in timestamp order (one overtaken
+by a later one would be refused as a replay: timestamps must increase per stream), and only
+frames from it that a :class:`~groundstation.secure.signing.Verifier` accepts are used: correctly
+signed with a timestamp after the last of their stream (RADIO_STATUS/RADIO unsigned, as
+ArduPilot). Refused frames are counted (``Counters.fc_unauthenticated``, by reason in
+``signing_stats``) and reported in an event at most every ``SIGNING_REPORT`` s; with a wrong key
+the flight-controller link never comes up.
 """
 
 from __future__ import annotations
@@ -120,12 +132,17 @@ CMD_RESEND_GAP = 0.1
 RELIABLE_KINDS = frozenset({keys.Kind.EVENT, keys.Kind.ACK})
 LAND_RETRY = 2.0
 """s between the companion's own LAND requests until the flight controller is in LAND."""
+SIGNING_LINK_ID = 1
+"""The link id in our signatures (any; with our system and component it names our stream)."""
+SIGNING_REPORT = 5.0
+"""s between two events reporting frames refused by signing."""
 
 FALLBACK_GRACE = 0.5
 """Periods past the deadline the loop waits for a complete input before stepping on the latest."""
 MIN_EVENT_GAP = 0.75
 _ZERO3 = (0.0, 0.0, 0.0)
 """Periods an event step must be after the previous step (inputs faster than this wait)."""
+_NOT_REFUSED = ("ok", "accepted_unsigned")
 
 
 @dataclass
@@ -161,6 +178,8 @@ class CompanionConfig:
     """The mission's geofence and speed limit: setpoints beyond them are refused."""
     descent_rate: float = 0.3
     """m/s of the payload-lowering descent when the station is lost."""
+    signing_key: bytes | None = None
+    """The vehicle's 32-byte MAVLink 2 signing key (None: nothing signed or checked)."""
 
 
 @dataclass
@@ -168,6 +187,8 @@ class Counters:
     fc_rx: int = 0
     fc_wrong_sys: int = 0
     fc_bad: int = 0
+    fc_unauthenticated: int = 0
+    """Frames from the flight controller refused by signing (by reason: ``signing_stats``)."""
     fc_restarts: int = 0
     targets_sent: int = 0
     poses_forwarded: int = 0
@@ -243,6 +264,16 @@ class Companion:
         self._mav.robust_parsing = True
         self._parser = mavlink.MAVLink(None, sysid, cfg.mav_compid)
         self._parser.robust_parsing = True
+        self._verifier: Any = None
+        """The flight controller's frames' checker when signing (module docstring)."""
+        self._advance: Any = None
+        self._signing_reported = (0, -1e9)
+        if cfg.signing_key is not None:
+            from groundstation.secure.signing import Verifier, advance, setup_signing
+
+            setup_signing(self._mav, cfg.signing_key, SIGNING_LINK_ID)
+            self._verifier = Verifier(cfg.signing_key)
+            self._advance = advance
         self._sock: socket.socket | None = None
         self._stampers = {k: c.Stamper(self.id, ns) for k in keys.Kind}
         self.state: FcState | None = None
@@ -296,6 +327,13 @@ class Companion:
             return
         mav = self._mav
         with self._lock:
+            if self._advance is not None:  # signing: the timestamp on the clock, and sent in
+                self._advance(mav)  # its order (a later one sent first makes this a replay)
+                data = msg.pack(mav)
+                mav.seq = (mav.seq + 1) % 256
+                with contextlib.suppress(OSError):
+                    sock.send(data)
+                return
             data = msg.pack(mav)
             mav.seq = (mav.seq + 1) % 256  # as MAVLink.send does: the FC counts gaps as losses
         with contextlib.suppress(OSError):
@@ -347,8 +385,12 @@ class Companion:
 
     def _on_fc_datagram(self, data: bytes, now: float) -> bool:
         """Real-time thread: one datagram received at ``now``; True if it completed an input."""
-        hot = decode_hot(data)
+        verifier = self._verifier
+        hot = decode_hot(data, verifier is not None)
         if hot is not None:  # the common case: one 400 Hz state message (CRC checked)
+            if verifier is not None and verifier.check(data) is not None:
+                self.counters.fc_unauthenticated += 1
+                return False
             name, sysid, _, values = hot
             if sysid != self.id:
                 self.counters.fc_wrong_sys += 1
@@ -369,6 +411,9 @@ class Companion:
             t = m.get_type()
             if t == "BAD_DATA":
                 self.counters.fc_bad += 1
+                continue
+            if verifier is not None and verifier.check(m.get_msgbuf()) is not None:
+                self.counters.fc_unauthenticated += 1
                 continue
             if m.get_srcSystem() != self.id:
                 self.counters.fc_wrong_sys += 1
@@ -791,15 +836,21 @@ class Companion:
         tb = (st.time_boot_ms if st.time_boot_ms >= 0 else int(st.t_fc * 1000)) & 0xFFFFFFFF
         mav, sock = self._mav, self._sock
         with self._lock:
+            if self._advance is not None:
+                self._advance(mav)  # signing: the timestamp on the clock
             data = pack_set_attitude_target(
                 mav, tb, self.id, 1, TYPE_MASK_IGNORE_RATES, tgt.q_ned, _ZERO3, tgt.thrust_norm
             )
-            if data is None:  # signing: pymavlink frames it
+            if data is None:  # no fastcrc: pymavlink frames it (signed when signing)
                 data = mav.set_attitude_target_encode(
                     tb, self.id, 1, TYPE_MASK_IGNORE_RATES, tgt.q_ned, 0.0, 0.0, 0.0,
                     tgt.thrust_norm,
                 ).pack(mav)  # fmt: skip
             mav.seq = (mav.seq + 1) % 256
+            if self._advance is not None and sock is not None:  # signing: in timestamp order
+                with contextlib.suppress(OSError):
+                    sock.send(data)
+                sock = None
         if sock is not None:
             with contextlib.suppress(OSError):
                 sock.send(data)
@@ -888,6 +939,7 @@ class Companion:
                 self._stop_control("flight-controller link lost", send_hold=False)
                 self.event(c.EventCode.FC_LINK_LOST, f"no data from flight controller {self.id}", 2)
             self._expire_commands(now)
+            self._report_signing(now)
             if (
                 self.supervisor.state is c.SupervisorState.LAND
                 and self.armed
@@ -904,6 +956,26 @@ class Companion:
             )
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), period)
+
+    @property
+    def signing_stats(self) -> Any:
+        """The flight controller's frames checked, by outcome (None without signing)."""
+        return None if self._verifier is None else self._verifier.stats
+
+    def _report_signing(self, now: float) -> None:
+        """An event when frames from the flight controller were refused since the last one."""
+        st = self.signing_stats
+        if st is None or st.refused == self._signing_reported[0]:
+            return
+        if now - self._signing_reported[1] < SIGNING_REPORT:
+            return
+        self._signing_reported = (st.refused, now)
+        why = ", ".join(f"{k} {n}" for k, n in st.as_dict().items() if n and k not in _NOT_REFUSED)
+        self.event(
+            c.EventCode.STATUSTEXT,
+            f"MAVLink signing: {st.refused} frames from the flight controller refused ({why})",
+            4,
+        )
 
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set."""
