@@ -3,8 +3,9 @@
 Keys: one 32-byte secret per vehicle (MAVLink system id), in ``DIR/mavlink-<id>.key`` (mode 0600,
 the directory 0700). :func:`generate_keys` writes them, :func:`load_key` reads one and refuses,
 with the reason, a missing file, one of the wrong size, an all-zero key or a file others can
-read. The flight controller and whatever speaks to it share the vehicle's key; a real ArduPilot
-gets it over USB with SETUP_SIGNING (:func:`setup_signing_message`).
+read; :func:`write_key` puts a key elsewhere (a companion's own directory) with the same care.
+The flight controller and whatever speaks to it share the vehicle's key; a real ArduPilot gets it
+over USB with SETUP_SIGNING (:func:`setup_signing_message`).
 
 Signing as MAVLink 2 and ArduPilot do it (``mavlink_helpers.h`` ``mavlink_sign_packet`` /
 ``mavlink_signature_check``, ArduPilot ``libraries/GCS_MAVLink/GCS_Signing.cpp``):
@@ -94,13 +95,7 @@ def generate_keys(
     """A new random key per vehicle id in ``directory`` (created 0700 if missing), each file
     0600. An existing key is an error unless ``overwrite`` (rotation: replaced atomically)."""
     d = Path(directory)
-    wanted = sorted({_check_id(i) for i in ids})
-    if not d.exists():
-        d.mkdir(mode=DIR_MODE, parents=True)
-        os.chmod(d, DIR_MODE)  # mkdir's mode is masked by the umask
-    elif not d.is_dir():
-        raise SigningKeyError(f"{d} is not a directory")
-    paths = {i: key_path(d, i) for i in wanted}
+    paths = {i: key_path(d, i) for i in sorted({_check_id(i) for i in ids})}
     if not overwrite:
         there = [str(p) for p in paths.values() if p.exists()]
         if there:
@@ -108,19 +103,37 @@ def generate_keys(
                 f"signing keys exist: {', '.join(there)} (overwrite=True replaces them)"
             )
     for p in paths.values():
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".mavlink-", suffix=".tmp")  # 0600
-        try:
-            os.fchmod(fd, FILE_MODE)
-            os.write(fd, secrets.token_bytes(KEY_BYTES))
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        try:
-            os.replace(tmp, p)
-        except OSError:
-            os.unlink(tmp)
-            raise
+        write_key(p, secrets.token_bytes(KEY_BYTES), overwrite=overwrite)
     return paths
+
+
+def write_key(path: str | os.PathLike[str], key: bytes, *, overwrite: bool = False) -> Path:
+    """``key`` into ``path`` (mode 0600, written to a temporary file and renamed; the directory
+    created 0700 if missing): to give a companion's role directory its vehicle's key."""
+    p = Path(path)
+    if len(key) != KEY_BYTES or not any(key):
+        raise SigningKeyError(f"a MAVLink signing key is {KEY_BYTES} bytes, not all zero")
+    if p.exists() and not overwrite:
+        raise SigningKeyError(f"signing key {p} exists (overwrite=True replaces it)")
+    d = p.parent
+    if not d.exists():
+        d.mkdir(mode=DIR_MODE, parents=True)
+        os.chmod(d, DIR_MODE)  # mkdir's mode is masked by the umask
+    elif not d.is_dir():
+        raise SigningKeyError(f"{d} is not a directory")
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".mavlink-", suffix=".tmp")  # 0600
+    try:
+        os.fchmod(fd, FILE_MODE)
+        os.write(fd, bytes(key))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    try:
+        os.replace(tmp, p)
+    except OSError:
+        os.unlink(tmp)
+        raise
+    return p
 
 
 def load_key(path: str | os.PathLike[str]) -> bytes:

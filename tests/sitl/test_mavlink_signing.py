@@ -58,6 +58,15 @@ def test_generate_keys_writes_one_private_random_key_per_vehicle(tmp_path) -> No
     for bad in (0, 256, True):
         with pytest.raises(sg.SigningKeyError, match="system id"):
             sg.key_path(d, bad)
+    # the same key into a companion's own directory
+    role = tmp_path / "companion-2" / "mavlink-2.key"
+    sg.write_key(role, sg.load_key(paths[2]))
+    assert sg.load_key(role) == sg.load_key(paths[2])
+    assert stat.S_IMODE(role.parent.stat().st_mode) == 0o700
+    with pytest.raises(sg.SigningKeyError, match="exists"):
+        sg.write_key(role, _key(3))
+    with pytest.raises(sg.SigningKeyError, match="32 bytes"):
+        sg.write_key(tmp_path / "x.key", bytes(32))
 
 
 def _write(path, data: bytes, mode: int = 0o600):
