@@ -12,7 +12,9 @@ only that refreshes it. A newcomer takes a free slot of the ``MAX_PEERS``, or th
 silent longest if that one has been silent ``PEER_SILENT`` s; otherwise it is refused. Refusals
 are counted per endpoint (``peers_refused``: ``invalid`` datagrams from addresses that are not
 peers, ``full`` table) and in the flight controller's ``peers_refused``. Garbage is decoded and
-counted as before, but it never displaces a peer, and nothing is sent to its sender.
+counted as before, but it never displaces a peer, and nothing is sent to its sender. A refused
+newcomer's authentic messages are still handled (as every datagram's were); it is only not
+answered until it finds a slot.
 
 Signing (``signing_keys``, or :meth:`SitlRunner.set_signing`; ``groundstation sitl
 --signing-keys DIR``): each vehicle with a key verifies every frame on all its links as ArduPilot
