@@ -732,7 +732,9 @@ class Companion:
         self.controlling = False
         self.event(c.EventCode.STATUSTEXT, f"control stopped: {why}", 4)
         st = self.state
-        if send_hold and st is not None and self.fc_link_up:
+        # lockstep: always, so the flight controller leaves the attitude stream at once (the SITL
+        # waits for an answer to every state while a companion flies its vehicle)
+        if (send_hold or self.cfg.lockstep) and st is not None and self.fc_link_up:
             p = enu_to_ned(st.pos)
             mask = 0b0000_1101_1111_1000  # position only, ignore yaw rate
             self._send_mav(

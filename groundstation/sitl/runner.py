@@ -61,7 +61,10 @@ MSG_LOCAL_POSITION_NED = 32
 MSG_SET_ATTITUDE_TARGET = 82
 MSG_VISION_POSITION_ESTIMATE = 102
 FED_WITHIN = 1.0
-"""Simulated s: a vehicle that received vision this recently is on external navigation."""
+"""Simulated s: a vehicle that received vision this recently is on external navigation..."""
+FED_AFTER = 1.0
+"""... once the stream has run this long without a gap (the pose path is being set up before:
+a companion that has no flight-controller time yet drops the first poses as from the future)."""
 
 
 @dataclass
@@ -219,6 +222,8 @@ class SitlRunner:
         """Lockstep: called with the participants that timed out, and the simulated time."""
         self._wake: asyncio.Event | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._vision_rx = [-float("inf")] * sim.n
+        self._fed_since = [float("inf")] * sim.n
         if barrier is not None:
             for fc in sim.fcs:
                 fc.stamped_nav = True
@@ -276,6 +281,10 @@ class SitlRunner:
 
     def got_vision(self, vehicle: int, t_meas: float) -> None:
         assert self.barrier is not None
+        now = self.sim.t
+        if now - self._vision_rx[vehicle] > FED_WITHIN:
+            self._fed_since[vehicle] = now
+        self._vision_rx[vehicle] = now
         self.barrier.got_vision(vehicle, t_meas)
         if self._wake is not None:
             self._wake.set()
@@ -304,7 +313,11 @@ class SitlRunner:
             who = b.waiting(
                 t,
                 [fc.attitude_driven(now_sim) for fc in sim.fcs],
-                [now_sim - fc.vision_rx < FED_WITHIN for fc in sim.fcs],
+                [
+                    now_sim - self._vision_rx[i] < FED_WITHIN
+                    and now_sim - self._fed_since[i] >= FED_AFTER
+                    for i in range(sim.n)
+                ],
             )
             if not who:
                 break

@@ -88,6 +88,7 @@ def test_moving_leader_reference_checked() -> None:
     assert p.request(0.0, F2, 3.0).accepted  # lifting it first clears the wall
 
 
+@pytest.mark.bench  # a speed check: out of the pass/fail path (fails on a starved host)
 def test_request_is_fast() -> None:
     p = planner()
     p.request(0.0, F2, 4.0)

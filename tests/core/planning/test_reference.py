@@ -150,6 +150,7 @@ def test_given_duration_checked_against_limits(mission):
     assert compile_plan(Mission.model_validate(ok)).takeoff_end == pytest.approx(20.0)
 
 
+@pytest.mark.bench  # a speed check: out of the pass/fail path (fails on a starved host)
 def test_sample_is_fast(plan):
     ts = np.linspace(0, plan.duration, 4000)
     plan.sample(1.0)
