@@ -197,12 +197,15 @@ def start_processes(args: argparse.Namespace, ids: list[int], layout=None) -> li
         args.natnet_port,
         args.seed,
         *(["--lockstep"] if ls else []),
+        *(["--signing-keys", str(layout.mavlink_dir)] if layout is not None else []),
         bus=bus("sitl"),
     )
     procs.append(Proc("sitl", [*exe, *sitl]))
     for k, did in enumerate(ids):
         fc = args.base_port + 1 + 10 * k
         comp = companion_argv(m, t, hub, did, fc, ls, bus=bus(f"companion-{did}"))
+        if layout is not None:  # MAVLink 2 signing between the companion and its vehicle
+            comp += ["--signing-key", str(layout.mavlink_key(did))]
         procs.append(Proc(f"companion {did}", [*exe, *comp]))
     if not getattr(args, "no_console", True):
         port = getattr(args, "console_port", 8080)

@@ -127,6 +127,22 @@ class Layout:
         return self.role_dir(role) / "password"
 
     @property
+    def mavlink_dir(self) -> Path:
+        """The flight controllers' MAVLink 2 signing keys, one per vehicle (``sitl
+        --signing-keys``; a real vehicle gets its key once over USB: SETUP_SIGNING)."""
+        return self.directory / "mavlink"
+
+    def mavlink_key(self, drone: int) -> Path:
+        """Drone ``drone``'s companion's copy of its vehicle's key (``companion --signing-key``)."""
+        return self.role_dir(companion_role(drone)) / "mavlink.key"
+
+    def _issue_mavlink(self, drones: Iterable[int]) -> None:
+        from groundstation.secure import signing
+
+        for d, path in signing.generate_keys(self.mavlink_dir, drones).items():
+            signing.write_key(self.mavlink_key(d), signing.load_key(path))
+
+    @property
     def ca_cert(self) -> Path:
         return self.directory / "ca" / "ca.crt"
 
@@ -237,6 +253,7 @@ def init(
             pki.save(ca, lay.ca_cert, lay.ca_key)
         for r in roles:
             _issue(lay, r)
+        lay._issue_mavlink(ids)
         _write_manifest(lay)
         # configs name their files by absolute path: write them for where they will be
         final = Layout(target, manifest)
@@ -268,6 +285,7 @@ def add_drones(layout: Layout, drones: Iterable[int]) -> list[str]:
     layout.manifest["drones"] = sorted({*layout.drones, *(int(r.split("-")[1]) for r in new)})
     for r in new:
         _issue(layout, r)
+    layout._issue_mavlink(int(r.split("-")[1]) for r in new)
     _write_manifest(layout)
     _write_configs(layout)
     return new

@@ -244,3 +244,21 @@ def test_bus_config_from_file_fails_early_with_the_path(tmp_path) -> None:
     bad.write_text('{ mode: "peer", listn: {} }')
     with pytest.raises(ValueError, match=r"bad\.json5: not a valid Zenoh config"):
         BusConfig.from_file(bad)
+
+
+def test_init_and_add_give_every_vehicle_a_mavlink_signing_key(tmp_path):
+    """One key per vehicle for the SITL (``sitl --signing-keys``), the same bytes in its
+    companion's role directory (``companion --signing-key``), both 0600; ``add`` does the same."""
+    from groundstation import secure
+    from groundstation.secure import signing
+
+    lay = secure.init(tmp_path / "s", team="t", drones=[1, 2])
+    for d in (1, 2):
+        fc, comp = signing.key_path(lay.mavlink_dir, d), lay.mavlink_key(d)
+        assert signing.load_key(fc) == signing.load_key(comp)
+        assert fc.stat().st_mode & 0o777 == 0o600 and comp.stat().st_mode & 0o777 == 0o600
+    assert signing.load_key(lay.mavlink_key(1)) != signing.load_key(lay.mavlink_key(2))
+    secure.add_drones(lay, [3])
+    assert signing.load_key(lay.mavlink_key(3)) == signing.load_key(
+        signing.key_path(lay.mavlink_dir, 3)
+    )
