@@ -158,7 +158,18 @@ def drag_gizmo(page: Any, name: str, gamma: tuple[float, float, float], steps: i
     page.mouse.up()
 
 
+SOFTWARE_NOTICE = "Software WebGL rendering detected"
+"""viser's own notification under SwiftShader (covers the scene's corner in every screenshot)."""
+
+
 def shot(page: Any, name: str) -> Path:
+    """A screenshot of the page to ``out/console/NAME.png``, without viser's software-WebGL
+    notice (the console's own notifications stay)."""
+    page.evaluate(
+        """(text) => document.querySelectorAll('.mantine-Notification-root').forEach(n => {
+            if (n.innerText.includes(text)) n.style.display = 'none'; })""",
+        SOFTWARE_NOTICE,
+    )
     OUT.mkdir(parents=True, exist_ok=True)
     path = OUT / f"{name}.png"
     page.screenshot(path=str(path))

@@ -1,17 +1,25 @@
 """The console in real Chromium against the real stack (station with NatNet, SITL, companions, all
-as ``groundstation sim`` starts them, plus ``groundstation console``).
+as ``groundstation sim --lockstep`` starts them, plus ``groundstation console``).
+
+In lockstep simulation time (the SITL advances a period only when the station and every companion
+have answered): Chromium renders WebGL on the CPU here, and in real time a loaded machine starved
+the SITL's pose path into the flight controllers' EKF failsafe (the team landed mid-test). Waits
+for the flight are on the station's mission time, not the wall clock.
 
 One stack and one browser for the module; the tests run in order as one operator's session:
 connect, see the team, upload a mission, start, pause, widen the formation by dragging two gizmos
 with the mouse (green, applied, the payload rises as predicted, checked through the client), try a
-side swap (red with the separation reason, Apply impossible), cancel, and stop the motors (two
-actions). Screenshots of each step go to ``out/console/``. SwiftShader renders about one frame
-a second: everything is asserted on page state (viser's scene tree, the DOM), never on pixels.
+side swap (red with the separation reason, Apply impossible), cancel, move the leader (drag its
+gizmo, jog it up: the whole team's ghosts green at the target, flown, the team's reference moved,
+checked through the client), and stop the motors (two actions). Screenshots of each step go to
+``out/console/``. SwiftShader renders about one frame a second: everything is asserted on page
+state (viser's scene tree, the DOM), never on pixels.
 """
 
 from __future__ import annotations
 
 import contextlib
+import re
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -39,6 +47,9 @@ MISSION = MISSIONS / "exp1_short.yaml"
 WIDEN = {2: (1.65, 0.95, 0.0), 3: (1.65, -0.95, 0.0)}
 SWAP = (1.65, -0.95, 0.0)
 """Follower 2 dragged onto follower 3's slot."""
+LEADER_DRAG = (0.4, 0.0, 0.0)
+"""m the leader's gizmo is dragged by (then one jog of +z, the default 0.25 m step)."""
+JOG = 0.25
 
 
 class Session:
@@ -63,6 +74,14 @@ class Session:
     def text(self, selector: str) -> str:
         return self.page.locator(selector).first.inner_text()
 
+    def wait_mission_time(self, t: float, timeout: float = 90.0) -> None:
+        """Until the station's mission time reaches ``t`` (simulated time in lockstep)."""
+        end = time.monotonic() + timeout
+        while (now := self.station.status().mission_time) < t:
+            if time.monotonic() > end:
+                raise AssertionError(f"mission time {now:.2f} s, not {t:.2f}, after {timeout} s")
+            time.sleep(0.2)
+
     def payload(self, seconds: float = 1.0) -> np.ndarray | None:
         got = []
         end = time.monotonic() + seconds
@@ -85,7 +104,7 @@ def s(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
     ports = Ports(free_tcp_port(), free_base_port(3))
     web = free_tcp_port()
     try:
-        stack = start_stack(procs, ports, MISSION, "con")
+        stack = start_stack(procs, ports, MISSION, "con", lockstep=True)
         procs.start("console", *console_argv(MISSION, "con", stack.endpoint, web))
         br.wait_port(web, 60)
         with connect_sync(stack.endpoint, "con", timeout=10.0) as station, sync_playwright() as pw:
@@ -108,6 +127,31 @@ def _eventually(pred, timeout: float, what: str, every: float = 0.25):
             return last
         time.sleep(every)
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what} (last: {last!r})")
+
+
+def _applied(s: Session, sub: Any, timeout: float = 20.0) -> Any:
+    """The next applied decision on ``sub``; if none comes, why (state, failsafes, the page)."""
+    end = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < end:
+        try:
+            dec = sub.get(timeout=max(end - time.monotonic(), 0.05))
+        except TimeoutError:
+            break
+        if dec.applied:
+            return dec
+        seen.append(f"{dec.kind} {dec.id} accepted={dec.accepted} {dec.reasons[:2]}")
+    raise AssertionError(
+        f"nothing applied in {timeout:g} s; team {s.state().value}; decisions {seen}; "
+        f"failsafes {s.failsafes()}; page: {s.page.inner_text('body')[:600]!r}"
+    )
+
+
+def _label_agrees(s: Session, verdict: str) -> bool:
+    """The page's ghost payload label names the payload height of the page's verdict."""
+    m = re.search(r"payload z (-?[0-9.]+) m", s.text(verdict))
+    label = br.node_props(s.page, "/ghost/payload/label")
+    return bool(m and label and f"payload {m.group(1)} m" in label["text"])
 
 
 def test_the_page_connects_and_holds_control(s: Session) -> None:
@@ -161,7 +205,7 @@ def test_the_flight_is_started_from_the_page(s: Session) -> None:
     s.wait_state(TeamState.FLYING, timeout=90)
     page.get_by_role("button", name="Pause").click()
     s.wait_state(TeamState.PAUSED, timeout=20)
-    time.sleep(2.0)  # the pause ramp, then a steady hover
+    s.wait_mission_time(s.station.status().mission_time + 2.0)  # the pause ramp, a hover
     z = _eventually(lambda: [p[2] for p in br.batched_positions(page, "/team/drones")]
                     if min(p[2] for p in br.batched_positions(page, "/team/drones")) > 1.0
                     else None, 20, "the drones up in the page")  # fmt: skip
@@ -185,17 +229,17 @@ def test_a_gizmo_drag_shows_a_green_preview_and_apply_flies_it(s: Session) -> No
     ghosts = br.node_props(page, "/formation/ghosts")
     assert ghosts is not None and ghosts["__visible"]
     assert tuple(ghosts["batched_colors"][:3]) == (40, 190, 80)
+    _eventually(lambda: _label_agrees(s, ".gs-verdict"), 10, "the ghost's label on the verdict")
+    time.sleep(2.0)  # SwiftShader draws about a frame a second: the canvas catches up
     br.shot(page, "06_widen_preview_green")
     apply_btn = page.get_by_role("button", name="Apply")
     assert apply_btn.is_enabled()
     with s.station.decisions() as sub:
         apply_btn.click()
-        dec = sub.get(timeout=20)
-        while not dec.applied:
-            dec = sub.get(timeout=20)
+        dec = _applied(s, sub)
     for i, want in WIDEN.items():  # the mouse put the slots within a few cm of the target
         assert np.linalg.norm(np.subtract(dec.gammas[i], want)) < 0.08, (i, dec.gammas[i], want)
-    time.sleep(dec.t_end - dec.t_start + 3.0)  # the blend, then the payload settles
+    s.wait_mission_time(dec.t_end + 3.0)  # the blend, then the payload settles
     after = s.payload(1.5)
     assert before is not None and after is not None and dec.payload_pos is not None
     landed = [d.id for d in s.station.drones().drones if d.mode == 9]
@@ -240,13 +284,79 @@ def test_a_side_swap_drag_is_red_and_cannot_be_applied(s: Session) -> None:
     time.sleep(1.0)
     assert s.station.status().gammas == flying
     br.shot(page, "08_side_swap_red")
-    page.get_by_role("button", name="Cancel").click()
+    page.get_by_role("button", name="Cancel", exact=True).click()
     _eventually(lambda: "drag a slot gizmo" in page.inner_text("body"), 10, "the edit closed")
     g = _eventually(lambda: (p := br.world_position(page, "/edit/slot2")) and
                     np.linalg.norm(np.subtract(p, flying[2])) < 0.02 and p,
                     10, "the gizmo back on its slot")  # fmt: skip
     assert g
     br.shot(page, "09_cancelled")
+
+
+def test_the_leader_is_dragged_and_jogged_with_a_preview_and_flown(s: Session) -> None:
+    """Drag the leader's gizmo, jog it up: the goto verdict (the station's goto check) turns
+    green with the whole team's ghosts at the target; "Fly the leader there" flies it and the
+    team's reference moves there (the client's drones(): leader and followers)."""
+    page = s.page
+    assert s.state() is TeamState.PAUSED
+    before = {d.id: np.array(d.ref_pos) for d in s.station.drones().drones}
+    lead = before[1]
+
+    def leader_gizmo() -> bool:
+        props = br.node_props(page, "/edit_leader")
+        return bool(props and props["__visible"])
+
+    _eventually(leader_gizmo, 30, "the leader's gizmo")
+    target = lead + np.array(LEADER_DRAG)
+    for attempt in range(3):  # a browser that lost its websocket for a moment rebuilds
+        br.drag_gizmo(page, "/edit_leader", tuple(target))
+        try:
+            _eventually(lambda: "leader to" in s.text(".gs-goto"), 15, "a goto verdict")
+            break
+        except AssertionError:
+            br.shot(page, f"09b_leader_drag_attempt{attempt}")
+            if attempt == 2:
+                raise
+    with s.station.decisions() as sub:
+        page.get_by_role("button", name="+z", exact=True).click()
+        _eventually(lambda: "ACCEPTED" in s.text(".gs-goto"), 30, "a green goto verdict")
+        time.sleep(1.0)
+        checks = []
+        with contextlib.suppress(TimeoutError):
+            while True:
+                checks.append(sub.get(timeout=0.5))
+    check = [d for d in checks if d.kind == "goto"][-1]
+    assert check.accepted and not check.applied and check.target is not None
+    moved = np.subtract(check.target, lead)
+    assert abs(moved[2] - JOG) < 1e-3, moved  # the drag kept z (locked), the jog added 0.25
+    assert np.linalg.norm(moved[:2] - LEADER_DRAG[:2]) < 0.08, moved  # the mouse, within cm
+    ghosts = br.node_props(page, "/formation/ghosts")
+    assert ghosts["__visible"] and tuple(ghosts["batched_colors"][:3]) == (40, 190, 80)
+    _eventually(lambda: _label_agrees(s, ".gs-goto"), 10, "the ghost's label on the verdict")
+    time.sleep(2.0)  # the canvas catches up
+    br.shot(page, "09b_leader_goto_preview_green")
+    fly = page.get_by_role("button", name="Fly the leader there")
+    assert fly.is_enabled()
+    with s.station.decisions() as sub:
+        fly.click()
+        dec = _applied(s, sub)
+    assert dec.kind == "goto" and np.allclose(dec.target, check.target, atol=1e-6)
+    s.wait_mission_time(dec.t_end + 2.0)  # the move, then the team settles
+
+    def at_target() -> dict[int, np.ndarray] | None:
+        now = {d.id: np.array(d.ref_pos) for d in s.station.drones().drones}
+        ok = all(np.linalg.norm(now[i] - before[i] - moved) < 0.02 for i in IDS)
+        return now if ok else None
+
+    now = _eventually(at_target, 20, "every drone's reference moved with the leader")
+    assert np.allclose(s.station.status().leader_offset, moved, atol=0.02)
+    landed = [d.id for d in s.station.drones().drones if d.mode == 9]
+    assert not landed, f"drones {landed} in LAND (machine overloaded?): {s.failsafes()}"
+    flown = {d.id: np.array(d.pos) for d in s.station.drones().drones}
+    for i in IDS:  # and the drones flew there
+        assert np.linalg.norm(flown[i] - now[i]) < 0.1, (i, flown[i], now[i])
+    _eventually(lambda: "flying" in s.text(".gs-goto"), 10, "the move in the page")
+    br.shot(page, "09c_leader_moved")
 
 
 def test_emergency_stop_needs_two_actions(s: Session) -> None:
