@@ -205,16 +205,20 @@ def _serve_pipe(conn, loop: asyncio.AbstractEventLoop, handle, stop: asyncio.Eve
 # --- station process ----------------------------------------------------------------------------
 
 
-WHAT_IFS = ("none", "express", "switch", "express+switch", "batched-all")
+WHAT_IFS = ("none", "express", "switch", "express+switch", "batched-all", "relay-process")
 """``--what-if`` / ``--compare`` variants of the station process (bench only):
 
 - ``none``: the station as shipped (poses and setpoints batched by Zenoh's tx thread);
 - ``express``: poses and setpoints as express puts (``ServiceConfig.express_streams``, the
   station before the change);
-- ``switch``: ``sys.setswitchinterval(0.001)`` in the station (Python's GIL handed to a waiting
-  thread after 1 ms instead of 5: the mocap thread waits less for the loop's);
+- ``switch``: ``ServiceConfig.switch_interval`` 0.5 ms (Python's GIL handed to a waiting
+  thread after 0.5 ms instead of 5: the mocap thread waits less for the loop's);
 - ``express+switch``: both;
-- ``batched-all``: also the JSON state streams (status, drones, poses) without express."""
+- ``batched-all``: also the JSON state streams (status, drones, poses) without express;
+- ``relay-process``: a prototype of the relay in a process of its own (:func:`_relay_child`:
+  NatNet in, body health, poses out, batched, on its own Zenoh port), the station taking the
+  poses from the bus (``--mocap bus``, as with the SITL's bus poses): no GIL shared with the
+  station's loop. Its CPU is counted with the station's."""
 
 
 def _batched_json_streams() -> None:
@@ -260,34 +264,53 @@ class _LagProbe:
 
 
 def _station_child(
-    mission: str, bus_port: int, natnet_port: int, rate: float, what_if: str, conn
+    mission: str,
+    bus_port: int,
+    natnet_port: int,
+    rate: float,
+    what_if: str,
+    conn,
+    relay_port: int | None = None,
 ) -> None:
     import logging
 
     logging.getLogger("groundstation.station.events").setLevel(logging.ERROR)  # counted instead
     tokens = set(what_if.split("+"))
-    if "switch" in tokens:
-        sys.setswitchinterval(0.001)
     if "batched-all" in tokens:
         _batched_json_streams()
-    from groundstation.bus.session import hub_config
+    from groundstation.bus.session import BusConfig, hub_config, loopback
     from groundstation.station.model import StationConfig
     from groundstation.station.service import MocapMap, ServiceConfig, StationService
 
+    bus = hub_config(bus_port)
+    if relay_port is not None:  # the relay process publishes the poses; the station books them
+        bus = BusConfig(listen=[loopback(bus_port)], connect=[loopback(relay_port)])
     cfg = ServiceConfig(
         station=StationConfig(team=TEAM),
-        bus=hub_config(bus_port),
-        mocap=f"natnet:{natnet_port}",
+        bus=bus,
+        mocap=f"natnet:{natnet_port}" if relay_port is None else "bus",
         mocap_axis="yup",
         mocap_map=MocapMap(payload=None),
         mocap_rate_hz=rate,
         express_streams="express" in tokens,
+        switch_interval=0.0005 if "switch" in tokens else None,
     )
     t0 = time.perf_counter()
     svc = StationService(cfg, mission)  # accepts (validates) the mission, as the command does
     accept_s = time.perf_counter() - t0
     prof: dict = {"p": None, "path": None, "c0": {}}
     probe = _LagProbe()
+    frame_times: deque[tuple[float, float]] = deque(maxlen=100_000)
+    """(wall, CPU) s of the mocap thread's work on each frame (relay and hand-over to the loop):
+    wall far above CPU is time spent waiting for the GIL or a core."""
+    relay = svc._on_samples
+
+    def timed_relay(samples) -> None:
+        w, c = time.perf_counter(), time.thread_time()
+        relay(samples)
+        frame_times.append((time.perf_counter() - w, time.thread_time() - c))
+
+    svc._on_samples = timed_relay
 
     def counters() -> dict[str, int]:
         st, src = svc.stats, svc._mocap_source.stats
@@ -314,6 +337,7 @@ def _station_child(
             st.decision_time = deque(maxlen=100_000)
             st.setpoint_late_max = 0.0
             probe.reset()
+            frame_times.clear()
             prof["c0"] = counters()
             if arg:
                 import cProfile
@@ -340,6 +364,7 @@ def _station_child(
                 "api_time": np.asarray(st.api_time),
                 "decision_time": np.asarray(st.decision_time),
                 "loop_lag": np.asarray(probe.lags),
+                "frame_times": np.asarray(frame_times).reshape(-1, 2),
                 "setpoint_late_max": st.setpoint_late_max,
                 "state": svc.model.machine.state.value,
                 **{k: v - prof["c0"][k] for k, v in counters().items()},
@@ -398,10 +423,64 @@ def _natnet_child(port: int, rate: float, n: int, pos, sent, stop) -> None:
             k += int(-wait / period)  # late: skip the frames' slots (numbers stay contiguous)
 
 
+# --- relay process (--what-if relay-process) ---------------------------------------------------
+
+
+def _relay_child(natnet_port: int, relay_port: int, rate: float, stop) -> None:
+    """The pose relay alone in its process (a prototype): NatNet frames in, each body's health
+    (outliers rejected), its pose out on its key, stamped and batched as the station does."""
+    import zenoh
+
+    from groundstation.bus import codec as c
+    from groundstation.bus import keys
+    from groundstation.bus.session import hub_config
+    from groundstation.mocap.health import BodyHealth, HealthConfig
+    from groundstation.mocap.ingest import NatNetSource
+
+    session = zenoh.open(hub_config(relay_port).to_zenoh())
+    out: dict[int, tuple] = {}
+
+    def ctx(i: int) -> tuple:
+        got = out.get(i)
+        if got is None:
+            pub = session.declare_publisher(
+                keys.pose_key(TEAM, i),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA,
+                express=False,
+            )
+            got = out[i] = (BodyHealth(i, HealthConfig(rate_hz=rate, max_speed=5.0)), [0], pub)
+        return got
+
+    def on_samples(samples) -> None:
+        now, wall = time.monotonic(), time.time_ns()
+        for smp in samples:
+            health, seq, pub = ctx(smp.body_id)
+            if not health.update(smp, now) or not smp.valid:
+                continue
+            stamp = wall - int(max(now - smp.t_rx, 0.0) * 1e9)
+            pub.put(
+                c.encode(c.Pose(smp.pos, smp.quat), src=smp.body_id, seq=seq[0], stamp_ns=stamp)
+            )
+            seq[0] += 1
+
+    async def main() -> None:
+        src = NatNetSource(port=natnet_port, axis="yup")
+        await src.start(on_samples)
+        while not stop.is_set():
+            await asyncio.sleep(0.1)
+        src.close()
+
+    asyncio.run(main())
+    session.close()
+
+
 # --- pose subscriber ----------------------------------------------------------------------------
 
 
-def _subscriber_child(bus_port: int, timed: list[int], sent, conn) -> None:
+def _subscriber_child(
+    bus_port: int, timed: list[int], sent, conn, relay_port: int | None = None
+) -> None:
     """Subscribes to every drone's pose, as the companions do (in Zenoh's Rust side: a ring
     channel nobody reads), and times the poses of the ``timed`` drones: receive time (wall ns)
     and bytes, decoded at collect, so this process takes little of the 2 cores."""
@@ -416,7 +495,10 @@ def _subscriber_child(bus_port: int, timed: list[int], sent, conn) -> None:
     def on_sample(sample) -> None:
         box["rx"].append((time.time_ns(), sample.payload.to_bytes()))
 
-    session = zenoh.open(member_config(bus_port).to_zenoh())
+    cfg = member_config(bus_port)
+    if relay_port is not None:
+        cfg.connect = [*cfg.connect, *member_config(relay_port).connect]
+    session = zenoh.open(cfg.to_zenoh())
     subs = [
         session.declare_subscriber(
             keys.team_wildcard(TEAM, keys.Kind.POSE), zenoh.handlers.RingChannel(1)
@@ -620,10 +702,14 @@ class Rig:
         self.fleet_conn, c2 = ctx.Pipe()
         self.sub_conn, c3 = ctx.Pipe()
         m = str(mission)
+        relay = args.what_if == "relay-process"
+        self.relay_port = _free_port() if relay else None
         self.station = ctx.Process(
             target=_station_child,
-            args=(m, self.bus_port, self.natnet_port, args.rate, args.what_if, c1),
-        )
+            args=(
+                m, self.bus_port, self.natnet_port, args.rate, args.what_if, c1, self.relay_port,
+            ),
+        )  # fmt: skip
         self.fleet = ctx.Process(
             target=_fleet_child, args=(m, self.bus_port, args.telemetry_hz, self.pos, c2)
         )
@@ -633,8 +719,17 @@ class Rig:
         )
         # first, middle and last body of each frame, or every body
         timed = list(range(1, n + 1)) if args.timed == "all" else sorted({1, (n + 1) // 2, n})
-        self.sub = ctx.Process(target=_subscriber_child, args=(self.bus_port, timed, self.sent, c3))
+        self.sub = ctx.Process(
+            target=_subscriber_child, args=(self.bus_port, timed, self.sent, c3, self.relay_port)
+        )
         self.procs = [self.station, self.fleet, self.mocap, self.sub]
+        self.relay = None
+        if relay:
+            self.relay = ctx.Process(
+                target=_relay_child,
+                args=(self.natnet_port, self.relay_port, args.rate, self.stop_mocap),
+            )
+            self.procs.insert(0, self.relay)
 
     def start(self, timeout: float = 150.0) -> float:
         """Start every process; the station's mission acceptance time, s."""
@@ -726,6 +821,7 @@ def _cpu_window(rig: Rig) -> dict:
     return {
         "t": time.monotonic(),
         "station": _cpu_of(rig.station.pid),
+        "relay": _cpu_of(rig.relay.pid)[0] if rig.relay is not None else 0.0,
         "others": {
             name: _cpu_of(p.pid)[0]
             for name, p in (("fleet", rig.fleet), ("mocap", rig.mocap), ("subscriber", rig.sub))
@@ -743,6 +839,7 @@ def _cpu_diff(a: dict, b: dict) -> dict:
     return {
         "wall": wall,
         "station": (b["station"][0] - a["station"][0]) / wall,
+        "relay": (b["relay"] - a["relay"]) / wall,
         "threads": th,
         "others": {k: (v - a["others"][k]) / wall for k, v in b["others"].items()},
         "client": (b["me"] - a["me"]) / wall,
@@ -848,13 +945,16 @@ def _compare(mission: Path, args: argparse.Namespace) -> list[dict]:
                 "round": r,
                 "mode": mode,
                 "start_utc": t0,
-                "cpu": 100 * cpu["station"],
+                "cpu": 100 * (cpu["station"] + cpu["relay"]),
+                "relay": 100 * cpu["relay"],
                 "loop": 100 * th.get("python (asyncio loop)", 0.0),
                 "tx": 100 * sum(v for k, v in th.items() if "tx" in k),
                 "mocap": 100 * th.get("gs-mocap", 0.0),
                 "in_p50": _pct(lat, 50),
                 "in_p99": _pct(lat, 99),
                 "e2e_p50": _pct(e2e, 50),
+                "e2e_p90": _pct(e2e, 90),
+                "e2e_under_1ms": 100 * float(np.mean(e2e < 1.0)) if len(e2e) else float("nan"),
                 "e2e_p99": _pct(e2e, 99),
                 "e2e_max": _pct(e2e, 100),
                 "first_p99": _pct(e2e[src == 1], 99),
@@ -863,6 +963,10 @@ def _compare(mission: Path, args: argparse.Namespace) -> list[dict]:
                 "expected": args.drones * stn["frames"],
                 "stale": stn["stale_skipped"],
                 "lag_max": 1e3 * _pct(stn["loop_lag"], 100),
+                "relay_wall_p50": 1e3 * _pct(stn["frame_times"][:, 0], 50),
+                "relay_wall_p99": 1e3 * _pct(stn["frame_times"][:, 0], 99),
+                "relay_cpu_p50": 1e3 * _pct(stn["frame_times"][:, 1], 50),
+                "relay_cpu_p99": 1e3 * _pct(stn["frame_times"][:, 1], 99),
                 "machine": cpu["machine_busy"],
                 "load": cpu["load"][0],
             }
@@ -885,10 +989,13 @@ def _compare_table(rows: list[dict]) -> None:
         ("loop %", "loop", "{:.1f}"),
         ("Zenoh tx %", "tx", "{:.1f}"),
         ("mocap %", "mocap", "{:.1f}"),
+        ("relay process %", "relay", "{:.1f}"),
         ("in station p50/p99 ms", None, ""),
-        ("end to end p50/p99/max ms", None, ""),
+        ("end to end p50/p90/p99/max ms", None, ""),
+        ("end to end < 1 ms", "e2e_under_1ms", "{:.0f} %"),
         ("first/last body p99 ms", None, ""),
         ("poses received/sent", None, ""),
+        ("relay a frame, wall / CPU p50 (p99) ms", None, ""),
         ("stale skipped", "stale", "{}"),
         ("loop lag max ms", "lag_max", "{:.1f}"),
         ("machine busy (cores)", "machine", "{:.2f}"),
@@ -904,7 +1011,15 @@ def _compare_table(rows: list[dict]) -> None:
             elif name.startswith("in station"):
                 cells.append(f"{r['in_p50']:.3f} / {r['in_p99']:.3f}")
             elif name.startswith("end to end"):
-                cells.append(f"{r['e2e_p50']:.3f} / {r['e2e_p99']:.3f} / {r['e2e_max']:.1f}")
+                cells.append(
+                    f"{r['e2e_p50']:.2f} / {r['e2e_p90']:.2f} / {r['e2e_p99']:.2f} / "
+                    f"{r['e2e_max']:.1f}"
+                )
+            elif name.startswith("relay a frame"):
+                cells.append(
+                    f"{r['relay_wall_p50']:.2f} ({r['relay_wall_p99']:.2f}) / "
+                    f"{r['relay_cpu_p50']:.2f} ({r['relay_cpu_p99']:.2f})"
+                )
             elif name.startswith("first"):
                 cells.append(f"{r['first_p99']:.3f} / {r['last_p99']:.3f}")
             else:
@@ -1336,7 +1451,7 @@ def main() -> None:
         choices=WHAT_IFS,
         default="none",
         help="a variant of the station process (WHAT_IFS in the source): express = poses and "
-        "setpoints as express puts (as before), switch = a 1 ms GIL switch interval, "
+        "setpoints as express puts (as before), switch = a 0.5 ms GIL switch interval, "
         "batched-all = the JSON streams batched too",
     )
     ap.add_argument(

@@ -118,6 +118,10 @@ class ServiceConfig:
     """Poses and setpoints as express puts (each written at once by the calling thread) instead
     of batched by Zenoh's transmission thread (module docstring). Lockstep sends them
     reliably (express) either way."""
+    switch_interval: float | None = None
+    """s, Python's GIL switch interval while the service runs (``sys.setswitchinterval``; the
+    process's own restored at the end); None leaves it (5 ms by default). The mocap thread
+    waits for the GIL at most about this long when the loop is busy in Python."""
 
 
 @dataclass
@@ -742,6 +746,17 @@ class StationService:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Serve until ``stop`` is set."""
+        import sys
+
+        switch = sys.getswitchinterval()
+        if self.cfg.switch_interval is not None:
+            sys.setswitchinterval(self.cfg.switch_interval)
+        try:
+            await self._run(stop)
+        finally:
+            sys.setswitchinterval(switch)
+
+    async def _run(self, stop: asyncio.Event) -> None:
         if self.cfg.lockstep:
             self._loop = asyncio.get_running_loop()
             self.bus = AsyncBus.open(self.cfg.bus)
