@@ -67,10 +67,15 @@ def fly_exp1(procs, ports, team: str, lockstep: bool = False, sitl_extra: tuple[
         for i, e in err.items()
     }
     print(summary, st.commands)
-    ob = rec.observer_error()
-    print(
-        {i: f"observer max {e.max():.2f} N p95 {np.percentile(e, 95):.2f} N" for i, e in ob.items()}
-    )
+    if lockstep:  # the station's D̂ on the simulated time axis
+        ob = rec.observer_error()
+        rec.observer_summary = {
+            i: f"observer max {e.max():.2f} N p95 {np.percentile(e, 95):.2f} N ({e.size})"
+            for i, e in ob.items()
+        }
+        print(rec.observer_summary)
+        for i, e in ob.items():  # a frozen observer at -m g e3 would be ~1 N off (the cable)
+            assert e.size > 100 and e.max() < OBS_BAR_N, (i, rec.observer_summary)
     return err, st, drones, summary, rec
 
 

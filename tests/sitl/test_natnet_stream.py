@@ -30,10 +30,10 @@ def sim() -> Iterator[SitlSim]:
 
 async def _fly(sim: SitlSim, steps: int, got: list[BodySample]) -> None:
     """Step the simulation in-process, letting the loop take the datagrams in as they come."""
-    for k in range(steps):
+    for _ in range(steps):
         sim.step()
-        if k % 4 == 3:
-            await asyncio.sleep(0)
+        # paced a little (the source relays only the newest frame waiting: let it read each)
+        await asyncio.sleep(0.001)
     n = -1
     for _ in range(100):  # until nothing more arrives (bounded: 100 x 10 ms)
         await asyncio.sleep(0.01)
@@ -56,13 +56,16 @@ def test_sitl_natnet_into_natnet_source(sim: SitlSim) -> None:
             assert src.version == (4, 1) and src.names, "no reply from the command port"
             early.update(src.stats.malformed)  # 4.1 frames read as 3.0 before the reply
             got.clear()
+            skipped0 = src.stats.stale_skipped
             await _fly(sim, 400, got)  # 2 s of simulated time
+            skipped.append(src.stats.stale_skipped - skipped0)
         finally:
             streamer.close()
             src.close()
         return src, got, streamer
 
     early: dict[str, int] = {}
+    skipped: list[int] = []
     src, got, streamer = asyncio.run(main())
     assert src.server_info is not None and src.server_info.app_name == "groundstation-sitl"
     assert src.server_info.clock_frequency == CLOCK_HZ
@@ -73,10 +76,14 @@ def test_sitl_natnet_into_natnet_source(sim: SitlSim) -> None:
         by_id.setdefault(s.body_id, []).append(s)
     assert sorted(by_id) == [1, 2, 3, 101]
     frames = [s.frame for s in by_id[1]]
-    assert frames == list(range(frames[0], frames[0] + len(frames)))  # none lost on loopback
-    assert abs(len(frames) - 2.0 * rate) <= 2, len(frames)
-    dt = np.diff([s.t_mocap for s in by_id[1]])
-    assert dt.min() > 0 and abs(dt.mean() - 1.0 / rate) < 0.02 / rate, (dt.min(), dt.mean())
+    # in order, none twice; every frame relayed or, when several waited, passed over and counted
+    assert frames == sorted(set(frames)), frames
+    assert abs(len(frames) + skipped[0] - 2.0 * rate) <= 2, (len(frames), skipped)
+    assert len(frames) > 1.0 * rate, (len(frames), skipped)  # most read (the burst is in-process)
+    t = np.array([s.t_mocap for s in by_id[1]])
+    assert np.diff(t).min() > 0
+    period = (t[-1] - t[0]) / (frames[-1] - frames[0])  # stamps on the 1 ms physics grid
+    assert abs(period - 1.0 / rate) < 0.02 / rate, period
     true_pos = sim.model.pos()  # resting on the floor: constant
     for r, i in enumerate((1, 2, 3)):
         ss = by_id[i]
@@ -116,13 +123,16 @@ def test_sitl_natnet_dropouts_are_sent_untracked_and_health_sees_them(sim: SitlS
     t_end = got[-1].t_mocap
     two = [s for s in got if s.body_id == 2]
     assert two[0].valid and not two[-1].valid
-    assert not any(s.valid for s in two[-100:])  # 200 steps of 5 ms: 120 frames hidden
+    lost = next(k for k, s in enumerate(two) if not s.valid)
+    assert not any(s.valid for s in two[lost:])  # 200 steps of 5 ms: 120 frames hidden
+    assert len(two) - lost >= 60, len(two) - lost  # (some are passed over as stale)
     assert all(s.valid for s in got if s.body_id != 2)
     assert health[2].state is HealthState.LOST and "tracking lost" in health[2].reason
-    assert health[2].counters.invalid >= 100
+    assert health[2].counters.invalid >= 60
     assert [e.new for e in health[2].events][-1] is HealthState.LOST
-    for i in (1, 3):
-        assert health[i].check(t_end) == [] and health[i].state is HealthState.OK
+    for i in (1, 3):  # tracked throughout (a rate warning is possible if frames were passed over)
+        health[i].check(t_end)
+        assert health[i].state is not HealthState.LOST and health[i].counters.invalid == 0
 
 
 def test_sitl_natnet_y_up_on_the_wire(sim: SitlSim) -> None:
