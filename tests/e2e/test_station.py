@@ -20,7 +20,8 @@ from tests.e2e.stack import IDS, Recorder, start_stack
 MISSION = MISSIONS / "exp1_short.yaml"
 TRACK_BAR = 0.10
 OBS_BAR_N = 0.5
-"""N: |D̂ − D_lp| of every force observer once converged (measured 0.15–0.21 N max)."""
+"""N: |D̂ − D_lp| of every force observer once converged (measured 0.15–0.33 N max; the
+station's drones stream runs at 10 Hz wall, so a fast lockstep flight gives ~100 samples)."""
 FAST = ("--speed", "inf")
 """Lockstep as fast as the stack answers (about 3x real time on 2 idle cores)."""
 
@@ -75,7 +76,7 @@ def fly_exp1(procs, ports, team: str, lockstep: bool = False, sitl_extra: tuple[
         }
         print(rec.observer_summary)
         for i, e in ob.items():  # a frozen observer at -m g e3 would be ~1 N off (the cable)
-            assert e.size > 100 and e.max() < OBS_BAR_N, (i, rec.observer_summary)
+            assert e.size > 50 and e.max() < OBS_BAR_N, (i, rec.observer_summary)
     return err, st, drones, summary, rec
 
 
