@@ -70,7 +70,7 @@ def drone_look(d: DroneStatus, team: TeamState | None = None) -> Look:
     """How a drone is drawn: lost link, failsafe, landing, warning or ok."""
     if d.link in ("lost", "never"):
         return "lost"
-    if d.armed and (d.supervisor in ("HOLD", "LAND") or not d.fc_link):
+    if d.armed and (d.supervisor in ("HOLD", "DESCEND", "CLEAR", "LAND") or not d.fc_link):
         return "failsafe"
     if d.mode == MODE_LAND or (team is TeamState.LANDING and d.armed):
         return "landing"

@@ -37,6 +37,8 @@ def test_drone_looks() -> None:
     assert drone_look(ok.model_copy(update={"link": "warn"})) == "warning"
     assert drone_look(ok.model_copy(update={"battery_pct": 12})) == "warning"
     assert drone_look(ok.model_copy(update={"armed": True, "supervisor": "HOLD"})) == "failsafe"
+    for sup in ("DESCEND", "CLEAR"):  # a companion lowering the payload on its own
+        assert drone_look(ok.model_copy(update={"armed": True, "supervisor": sup})) == "failsafe"
     assert drone_look(ok.model_copy(update={"armed": True, "mode": 9})) == "landing"
 
 
