@@ -256,6 +256,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="drag by script at this many gizmo updates a second (0: the real mouse)",
     )
+    p.add_argument(
+        "--preview-hz",
+        type=float,
+        default=None,
+        help="the console's --preview-hz (default: the console's own, 8 checks a second)",
+    )
     args = p.parse_args(argv)
     if (why := br.missing()) is not None:
         print(f"cannot run: {why}")
@@ -284,6 +290,7 @@ def main(argv: list[str] | None = None) -> int:
             str(tmp / "bench.yaml"),
             "--stats",
             str(stats),
+            *([] if args.preview_hz is None else ["--preview-hz", str(args.preview_hz)]),
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.STDOUT,
@@ -355,6 +362,9 @@ def main(argv: list[str] | None = None) -> int:
             "console CPU (one core = 100 %)": f"{100 * cpu:.1f} %",
             "bytes/s to browser 1 (control, dragging)": f"{rates[0] / 1e3:.1f} kB/s",
             "bytes/s to browser 2 (observer)": f"{rates[1] / 1e3:.1f} kB/s",
+            "console checks a second at most (--preview-hz)": (
+                "8 (default)" if args.preview_hz is None else f"{args.preview_hz:g}"
+            ),
             "gizmo updates while dragging": (
                 f"{k} ({how}); formation checks sent {st['formation_checks']}"
             ),

@@ -53,9 +53,11 @@ ASK_AGAIN = ("conflict", "busy")
 check came back too late, or too many checks are queued. A preview asks again; an apply is
 refused and says so (the operator presses it again)."""
 PREVIEW_INTERVAL = 0.125
-"""s, the shortest time between two formation checks sent while dragging (8 a second). The
-station checks on its loop: 12-30 checks a second for 20 s stalled its pose relay long enough
-for the SITL flight controllers' EKF failsafe (all drones to LAND); 8 a second did not."""
+"""s, the shortest time between two checks (formation or goto) sent while dragging (8 a
+second). When the station checked on its loop, 12-30 checks a second for 20 s stalled its pose
+relay long enough for the SITL flight controllers' EKF failsafe (all drones to LAND); 8 a second
+did not. The station now checks on a worker thread (c3e0fd9) and refuses more than 8 queued
+(``busy``); the limit stays, the checks still cost the station's process CPU."""
 
 
 def _reasons(e: ApiError) -> str:
