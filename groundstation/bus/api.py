@@ -39,6 +39,9 @@ MAX_MISSION_BYTES = 256 * 1024
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+FiniteVec3 = tuple[_Finite, _Finite, _Finite]
+"""A request's vector: NaN and infinities are refused at the boundary (bad_request)."""
 
 
 class Verb(StrEnum):
@@ -147,7 +150,7 @@ class EmergencyStop(Request):
 
 
 class FormationRequest(Request):
-    gammas: dict[int, Vec3]
+    gammas: dict[int, FiniteVec3]
     """New γ_i (m, world) by follower drone id; drones left out keep their γ."""
     blend: Annotated[float, Field(gt=0, le=600)] = 4.0
     """s, the C2 blend from the current γ(t) to the new γ."""
@@ -163,7 +166,7 @@ class ApplyFormation(Request):
 
 
 class Goto(Request):
-    target: Vec3
+    target: FiniteVec3
     """Where the leader's reference x_1d should go (m, world)."""
     duration: Annotated[float, Field(gt=0, le=600)] | None = None
     """s; default: a minimum-jerk move at the mission's speed and acceleration limits."""

@@ -219,22 +219,7 @@ def _internal(rep: api.Reply, text: str) -> bool:
     )
 
 
-def _non_finite_target(payload: bytes, rep: api.Reply) -> bool:
-    try:
-        target = json.loads(payload)["target"]
-        return rep.ok and not all(math.isfinite(v) for v in target)
-    except (ValueError, KeyError, TypeError):
-        return False
-
-
 KNOWN = [
-    Known(
-        "goto_non_finite_target",  # api.Goto.target takes NaN/inf; the Decision carries null
-        "paused",
-        "goto",
-        lambda: b'{"target": [NaN, 0, 1.8]}',
-        _non_finite_target,
-    ),
     Known(
         "load_mission_too_big",  # _api_load_mission builds UploadMission: ValidationError
         "idle",
@@ -250,6 +235,16 @@ KNOWN = [
         lambda payload, rep: _internal(rep, "null byte"),
     ),
 ]
+
+
+@pytest.mark.parametrize(
+    "payload", [b'{"target": [NaN, 0, 1.8]}', b'{"target": [0, Infinity, 1.8]}']
+)
+def test_a_non_finite_goto_target_is_a_bad_request(payload: bytes) -> None:
+    """Was a known bug (the Decision carried a null target the client could not parse)."""
+    _, rep = call("paused", "goto", payload)
+    assert not rep.ok and rep.error is not None and rep.error.code == "bad_request", rep
+    assert problem("goto", rep) is None
 
 
 @pytest.mark.parametrize("bug", KNOWN, ids=lambda k: k.name)
