@@ -167,7 +167,10 @@ def test_drones_appear_at_their_mocap_poses(s: Session) -> None:
     def at_mocap() -> list[list[float]] | None:
         pos = br.batched_positions(page, "/team/drones")
         with s.station.poses() as sub:
-            frame = sub.get(timeout=5)
+            try:
+                frame = sub.get(timeout=5)
+            except TimeoutError:  # a stack still starting (the simulation clock not yet up)
+                return None
         want = {b.id: b.pos for b in frame.drones if b.valid}
         if len(pos) != 3 or set(want) != set(IDS):
             return None
