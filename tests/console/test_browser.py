@@ -376,10 +376,13 @@ def test_emergency_stop_needs_two_actions(s: Session) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(360)
 def test_a_second_browser_observes(s: Session) -> None:
     """Read-only while the first holds control; LAND ALL stays available (loading a second
     page under SwiftShader takes about a minute here, hence slow)."""
-    other = br.open_console(s.browser.new_context(viewport={"width": 900, "height": 600}), s.url)
+    other = br.open_console(
+        s.browser.new_context(viewport={"width": 900, "height": 600}), s.url, timeout_ms=180_000
+    )  # the second page shares the one SwiftShader core: 90 s was not enough at load 7
     _eventually(lambda: "observing (read-only)" in other.inner_text("body"), 60, "observer")
     assert not other.get_by_role("button", name="Start (preflight, arm, fly)").is_enabled()
     assert other.get_by_role("button", name="LAND ALL").is_enabled()
