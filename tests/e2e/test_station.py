@@ -4,11 +4,13 @@ through the companions, driven only through ``groundstation.client``."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -142,9 +144,9 @@ def test_example_script_widens_then_refuses_a_side_swap(procs, ports, tmp_path):
     print(log[-2500:])
 
 
-@pytest.fixture
-def cpu_hogs():
-    """Two busy processes per core, for the length of the test."""
+@contextlib.contextmanager
+def busy_cores() -> Iterator[int]:
+    """Two busy processes per core while the block runs; yields how many."""
     n = 2 * (os.cpu_count() or 2)
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
     try:
@@ -153,6 +155,13 @@ def cpu_hogs():
         for h in hogs:
             h.kill()
             h.wait(5)
+
+
+@pytest.fixture
+def cpu_hogs():
+    """Two busy processes per core, for the length of the test."""
+    with busy_cores() as n:
+        yield n
 
 
 def _figures(err) -> dict[int, tuple[float, float]]:
@@ -167,14 +176,8 @@ def test_lockstep_figures_do_not_depend_on_load(procs, ports, tmp_path):
     _check_flight(procs, *idle)
     procs.procs[1].stop()  # the SITL first
     procs.stop_all()
-    n = 2 * (os.cpu_count() or 2)
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
-    try:
+    with busy_cores():
         loaded = fly_exp1(procs, ports, "lo", lockstep=True, sitl_extra=FAST)
-    finally:
-        for h in hogs:
-            h.kill()
-            h.wait(5)
     _check_flight(procs, *loaded)
     a, b = _figures(idle[0]), _figures(loaded[0])
     print("idle", a, "loaded", b)
