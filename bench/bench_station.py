@@ -215,10 +215,11 @@ WHAT_IFS = ("none", "express", "switch", "express+switch", "batched-all", "relay
   thread after 0.5 ms instead of 5: the mocap thread waits less for the loop's);
 - ``express+switch``: both;
 - ``batched-all``: also the JSON state streams (status, drones, poses) without express;
-- ``relay-process``: a prototype of the relay in a process of its own (:func:`_relay_child`:
-  NatNet in, body health, poses out, batched, on its own Zenoh port), the station taking the
-  poses from the bus (``--mocap bus``, as with the SITL's bus poses): no GIL shared with the
-  station's loop. Its CPU is counted with the station's."""
+- ``relay-process``: ``groundstation sim``'s layout: the relay in a process of its own
+  (:func:`_relay_child`, :class:`~groundstation.mocap.relay_service.RelayService`: NatNet in,
+  body health, poses out, batched, listening on its own Zenoh port), the station taking the
+  poses and health from it (``--mocap relay``): no GIL shared with the station's loop. Its CPU
+  is counted with the station's; "in station" is then in the relay."""
 
 
 def _batched_json_streams() -> None:
@@ -278,17 +279,15 @@ def _station_child(
     tokens = set(what_if.split("+"))
     if "batched-all" in tokens:
         _batched_json_streams()
-    from groundstation.bus.session import BusConfig, hub_config, loopback
+    from groundstation.bus.session import hub_config
     from groundstation.station.model import StationConfig
     from groundstation.station.service import MocapMap, ServiceConfig, StationService
 
-    bus = hub_config(bus_port)
-    if relay_port is not None:  # the relay process publishes the poses; the station books them
-        bus = BusConfig(listen=[loopback(bus_port)], connect=[loopback(relay_port)])
+    bus = hub_config(bus_port)  # the relay process (if any) connects to it
     cfg = ServiceConfig(
         station=StationConfig(team=TEAM),
         bus=bus,
-        mocap=f"natnet:{natnet_port}" if relay_port is None else "bus",
+        mocap=f"natnet:{natnet_port}" if relay_port is None else "relay",
         mocap_axis="yup",
         mocap_map=MocapMap(payload=None),
         mocap_rate_hz=rate,
@@ -315,9 +314,9 @@ def _station_child(
     def counters() -> dict[str, int]:
         st, src = svc.stats, svc._mocap_source.stats
         return {
-            "relayed": st.poses_relayed,
-            "rejected": st.poses_rejected,
-            "unmapped": st.unmapped_bodies,
+            "relayed": st.relay.poses_relayed,
+            "rejected": st.relay.poses_rejected,
+            "unmapped": st.relay.unmapped_bodies,
             "sp_ticks": st.setpoint_ticks,
             "sp_skipped": st.setpoint_skipped,
             "packets": src.packets,
@@ -332,7 +331,7 @@ def _station_child(
     def handle(cmd: str, arg):
         st = svc.stats
         if cmd == "mark":  # a window starts: empty the samples, zero the counters
-            st.pose_latency = deque(maxlen=2_000_000)
+            st.relay.pose_latency = deque(maxlen=2_000_000)
             st.api_time = deque(maxlen=100_000)
             st.decision_time = deque(maxlen=100_000)
             st.setpoint_late_max = 0.0
@@ -360,7 +359,7 @@ def _station_child(
                     kinds[k] = kinds.get(k, 0) + 1
             return {
                 "event_kinds": kinds,
-                "pose_latency": np.asarray(st.pose_latency),
+                "pose_latency": np.asarray(st.relay.pose_latency),
                 "api_time": np.asarray(st.api_time),
                 "decision_time": np.asarray(st.decision_time),
                 "loop_lag": np.asarray(probe.lags),
@@ -426,53 +425,65 @@ def _natnet_child(port: int, rate: float, n: int, pos, sent, stop) -> None:
 # --- relay process (--what-if relay-process) ---------------------------------------------------
 
 
-def _relay_child(natnet_port: int, relay_port: int, rate: float, stop) -> None:
-    """The pose relay alone in its process (a prototype): NatNet frames in, each body's health
-    (outliers rejected), its pose out on its key, stamped and batched as the station does."""
-    import zenoh
+def _relay_child(natnet_port: int, relay_port: int, bus_port: int, rate: float, conn) -> None:
+    """``groundstation relay`` in its process (:class:`RelayService`): NatNet in, each body's
+    health, its pose out on its key (batched), the health to the station; it listens on
+    ``relay_port`` for the pose subscriber and connects to the station's hub. "collect" returns
+    the in-relay pose latency (received → put) and each frame's (wall, CPU) time."""
+    from groundstation.bus.session import BusConfig, loopback
+    from groundstation.mocap.relay import MocapMap
+    from groundstation.mocap.relay_service import RelayService
+    from groundstation.station.model import StationConfig
+    from groundstation.station.service import ServiceConfig
 
-    from groundstation.bus import codec as c
-    from groundstation.bus import keys
-    from groundstation.bus.session import hub_config
-    from groundstation.mocap.health import BodyHealth, HealthConfig
-    from groundstation.mocap.ingest import NatNetSource
+    cfg = ServiceConfig(
+        station=StationConfig(team=TEAM),
+        mocap=f"natnet:{natnet_port}",
+        mocap_axis="yup",
+        mocap_map=MocapMap(payload=None),
+        mocap_rate_hz=rate,
+    )
+    bus = BusConfig(listen=[loopback(relay_port)], connect=[loopback(bus_port)])
+    n = int(conn.recv())
+    svc = RelayService(cfg, range(1, n + 1), bus)
+    frame_times: deque[tuple[float, float]] = deque(maxlen=100_000)
+    inner = svc._on_samples
 
-    session = zenoh.open(hub_config(relay_port).to_zenoh())
-    out: dict[int, tuple] = {}
+    def timed(samples) -> None:
+        w, c = time.perf_counter(), time.thread_time()
+        inner(samples)
+        frame_times.append((time.perf_counter() - w, time.thread_time() - c))
 
-    def ctx(i: int) -> tuple:
-        got = out.get(i)
-        if got is None:
-            pub = session.declare_publisher(
-                keys.pose_key(TEAM, i),
-                congestion_control=zenoh.CongestionControl.DROP,
-                priority=zenoh.Priority.DATA,
-                express=False,
-            )
-            got = out[i] = (BodyHealth(i, HealthConfig(rate_hz=rate, max_speed=5.0)), [0], pub)
-        return got
+    svc._on_samples = timed
 
-    def on_samples(samples) -> None:
-        now, wall = time.monotonic(), time.time_ns()
-        for smp in samples:
-            health, seq, pub = ctx(smp.body_id)
-            if not health.update(smp, now) or not smp.valid:
-                continue
-            stamp = wall - int(max(now - smp.t_rx, 0.0) * 1e9)
-            pub.put(
-                c.encode(c.Pose(smp.pos, smp.quat), src=smp.body_id, seq=seq[0], stamp_ns=stamp)
-            )
-            seq[0] += 1
+    def handle(cmd: str, arg):
+        st = svc.relay.stats
+        if cmd == "mark":
+            st.pose_latency = deque(maxlen=2_000_000)
+            frame_times.clear()
+            return {"ok": True}
+        if cmd == "collect":
+            return {
+                "pose_latency": np.asarray(st.pose_latency),
+                "frame_times": np.asarray(frame_times).reshape(-1, 2),
+                "stale_skipped": svc.source.stats.stale_skipped,
+                "frames": svc.source.stats.frames,
+            }
+        raise ValueError(cmd)
 
     async def main() -> None:
-        src = NatNetSource(port=natnet_port, axis="yup")
-        await src.start(on_samples)
-        while not stop.is_set():
-            await asyncio.sleep(0.1)
-        src.close()
+        stop = asyncio.Event()
+        task = asyncio.create_task(svc.run(stop))
+        await asyncio.wait(
+            {task, asyncio.create_task(svc.ready.wait())}, return_when=asyncio.FIRST_COMPLETED
+        )
+        if task.done():
+            task.result()
+        conn.send({"ready": True})
+        _serve_pipe(conn, asyncio.get_running_loop(), handle, stop)
+        await task
 
     asyncio.run(main())
-    session.close()
 
 
 # --- pose subscriber ----------------------------------------------------------------------------
@@ -724,12 +735,15 @@ class Rig:
         )
         self.procs = [self.station, self.fleet, self.mocap, self.sub]
         self.relay = None
+        self.relay_conn = None
         if relay:
+            self.relay_conn, c4 = ctx.Pipe()
             self.relay = ctx.Process(
                 target=_relay_child,
-                args=(self.natnet_port, self.relay_port, args.rate, self.stop_mocap),
+                args=(self.natnet_port, self.relay_port, self.bus_port, args.rate, c4),
             )
-            self.procs.insert(0, self.relay)
+            self.relay_conn.send(n)
+            self.procs.append(self.relay)
 
     def start(self, timeout: float = 150.0) -> float:
         """Start every process; the station's mission acceptance time, s."""
@@ -738,7 +752,10 @@ class Rig:
         if not self.station_conn.poll(timeout):
             raise RuntimeError(f"the station did not come up in {timeout:.0f} s")
         ready = self.station_conn.recv()
-        for conn, what in ((self.fleet_conn, "fleet"), (self.sub_conn, "pose subscriber")):
+        waits = [(self.fleet_conn, "fleet"), (self.sub_conn, "pose subscriber")]
+        if self.relay_conn is not None:
+            waits.append((self.relay_conn, "relay"))
+        for conn, what in waits:
             if not conn.poll(30.0):
                 raise RuntimeError(f"the {what} did not come up")
             conn.recv()
@@ -752,11 +769,14 @@ class Rig:
 
     def close(self) -> None:
         self.stop_mocap.set()
-        for conn, msg in (
+        conns = [
             (self.station_conn, ("stop", None)),
             (self.fleet_conn, ("stop", None)),
             (self.sub_conn, "stop"),
-        ):
+        ]
+        if self.relay_conn is not None:
+            conns.append((self.relay_conn, ("stop", None)))
+        for conn, msg in conns:
             with contextlib.suppress(OSError, BrokenPipeError):
                 conn.send(msg)
         for p in self.procs:
@@ -862,6 +882,8 @@ async def _big_run(rig: Rig, n: int, args: argparse.Namespace, out: dict) -> Non
         )
         rig.ask(rig.fleet_conn, "mark")
         rig.ask(rig.sub_conn, "mark")
+        if rig.relay_conn is not None:
+            rig.ask(rig.relay_conn, "mark")
         spy = None
         if args.py_spy:
             spy = subprocess.Popen(
@@ -879,6 +901,8 @@ async def _big_run(rig: Rig, n: int, args: argparse.Namespace, out: dict) -> Non
         out["station"] = rig.ask(rig.station_conn, "collect")
         out["fleet"] = rig.ask(rig.fleet_conn, "collect")
         out["poses"] = rig.ask(rig.sub_conn, "collect")
+        if rig.relay_conn is not None:
+            out["relay"] = rig.ask(rig.relay_conn, "collect")
         if args.compare:
             return
         # window 2: API round trips under the same load
@@ -939,7 +963,8 @@ def _compare(mission: Path, args: argparse.Namespace) -> list[dict]:
             big = _run(mission, args.drones, args, small=False)
             cpu, stn, poses = big["cpu"], big["station"], big["poses"]
             e2e, src = poses["out_ns"] * 1e-6, poses["src"]
-            lat = stn["pose_latency"] * 1e3
+            path = big.get("relay", stn)  # the pose path's own process: relay or station
+            lat = path["pose_latency"] * 1e3
             th = cpu["threads"]
             row = {
                 "round": r,
@@ -961,12 +986,12 @@ def _compare(mission: Path, args: argparse.Namespace) -> list[dict]:
                 "last_p99": _pct(e2e[src == args.drones], 99),
                 "received": len(e2e),
                 "expected": args.drones * stn["frames"],
-                "stale": stn["stale_skipped"],
+                "stale": path["stale_skipped"],
                 "lag_max": 1e3 * _pct(stn["loop_lag"], 100),
-                "relay_wall_p50": 1e3 * _pct(stn["frame_times"][:, 0], 50),
-                "relay_wall_p99": 1e3 * _pct(stn["frame_times"][:, 0], 99),
-                "relay_cpu_p50": 1e3 * _pct(stn["frame_times"][:, 1], 50),
-                "relay_cpu_p99": 1e3 * _pct(stn["frame_times"][:, 1], 99),
+                "relay_wall_p50": 1e3 * _pct(path["frame_times"][:, 0], 50),
+                "relay_wall_p99": 1e3 * _pct(path["frame_times"][:, 0], 99),
+                "relay_cpu_p50": 1e3 * _pct(path["frame_times"][:, 1], 50),
+                "relay_cpu_p99": 1e3 * _pct(path["frame_times"][:, 1], 99),
                 "machine": cpu["machine_busy"],
                 "load": cpu["load"][0],
             }

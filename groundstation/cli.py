@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "run the whole simulated stack: station, SITL vehicles (NatNet mocap), companions",
     ),
     "station": ("station", "run the ground-station service: mocap in, companions, missions, API"),
+    "relay": (
+        "relay",
+        "run the mocap relay: NatNet in, each drone's pose out (apart from the station)",
+    ),
     "console": ("console", "serve the operator's browser console (a client of the station)"),
     "stack": ("stack", "alias of `sim MISSION --fly`: the simulated stack flies the mission once"),
     "evaluate": ("evaluate", "fly a mission in fast time and report tracking metrics"),

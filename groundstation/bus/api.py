@@ -283,6 +283,28 @@ class MocapHealth(_Result):
     reason: str = ""
 
 
+class BodyHealthReport(_Result):
+    id: int
+    """Drone id."""
+    health: MocapHealth
+
+
+class MocapReport(_Result):
+    """The mocap relay process's health of every drone's body (``keys.mocap_health_key``, 10 Hz;
+    the station marks every body LOST when it stops)."""
+
+    v: int = API_VERSION
+    t: float
+    """s on the relay's clock (simulated in lockstep)."""
+    bodies: list[BodyHealthReport] = Field(default_factory=list, max_length=1000)
+    relayed: int = 0
+    rejected: int = 0
+    unmapped: int = 0
+    frames: int = 0
+    stale_skipped: int = 0
+    malformed: dict[str, int] = Field(default_factory=dict)
+
+
 class DroneStatus(_Result):
     id: int
     link: LinkState

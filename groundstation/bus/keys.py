@@ -95,6 +95,12 @@ def payload_pose_key(team: str, payload: int = 1) -> str:
     return f"{PREFIX}/{_team(team)}/payload/{_id(payload)}/pose"
 
 
+def mocap_health_key(team: str) -> str:
+    """``gs/<team>/mocap/health``: the mocap relay's health of every body (JSON
+    :class:`groundstation.bus.api.MocapReport`, 10 Hz)."""
+    return f"{PREFIX}/{_team(team)}/mocap/health"
+
+
 def sim_clock_key(team: str) -> str:
     """``gs/<team>/sim/clock``: the lockstep SITL's simulation time (codec ``SimTime``)."""
     return f"{PREFIX}/{_team(team)}/sim/clock"

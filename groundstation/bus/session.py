@@ -104,6 +104,7 @@ class AsyncBus:
         self.session = session
         self.loop = loop or asyncio.get_running_loop()
         self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
+        self._batched: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber] = []
         self.queue_overflows = 0
 
@@ -132,6 +133,25 @@ class AsyncBus:
                 )
             self._publishers[(key, reliable)] = pub
         return pub
+
+    def stream_sender(
+        self, key: str, *, reliable: bool = False, express: bool = False
+    ) -> Callable[[bytes], None]:
+        """The put of a high-rate stream (poses, setpoints) on ``key``, for the one thread that
+        sends it: ``reliable`` as :meth:`publish` (express); otherwise DROP at DATA priority,
+        batched by Zenoh's transmission thread unless ``express`` (each put written at once by
+        the caller: lower latency, ~2x the CPU at 3600 puts a second)."""
+        if reliable or express:
+            return self.publisher(key, reliable).put
+        pub = self._batched.get(key)
+        if pub is None:
+            pub = self._batched[key] = self.session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA,
+                express=False,
+            )
+        return pub.put
 
     def publish(self, key: str, payload: bytes, *, reliable: bool = False) -> None:
         """Put ``payload`` on ``key``: DROP (never blocks) or, ``reliable``, BLOCK (never drops)."""
@@ -172,8 +192,10 @@ class AsyncBus:
     def close(self) -> None:
         for s in self._subscribers:
             s.undeclare()
-        for p in self._publishers.values():
-            p.undeclare()
+        for p in [*self._publishers.values(), *self._batched.values()]:
+            with contextlib.suppress(zenoh.ZError):
+                p.undeclare()
         self._subscribers.clear()
         self._publishers.clear()
+        self._batched.clear()
         self.session.close()

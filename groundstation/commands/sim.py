@@ -2,7 +2,10 @@
 
 Starts, as separate processes, exactly what would run in the lab:
 
-- ``groundstation station`` — the ground-station service, the bus hub, with mocap over NatNet;
+- ``groundstation station --mocap relay`` — the ground-station service, the bus hub;
+- ``groundstation relay`` — the mocap relay: NatNet in, each drone's pose out to its companion
+  and every body's health to the station (apart from it: a station that dies leaves the drones
+  their navigation, and the companions' fallback lowers the payload and lands);
 - ``groundstation sitl MISSION --mocap natnet:PORT`` — ArduPilot-style flight controllers on the
   physics world, streaming the world's rigid bodies as NatNet frames (noise, latency, dropouts);
 - ``groundstation companion --id i`` per drone — the paper's force loop and observer.
@@ -13,11 +16,12 @@ Then it prints the client endpoint and waits: drive the team from a script
 Every process's lines are prefixed with its name; Ctrl-C lands an airborne team, then stops all.
 
 ``--secure DIR`` runs the same stack on the secure bus of ``groundstation secure init DIR``: each
-process gets its role's Zenoh config (mutual TLS or usrpwd, access control) as ``--bus``, the
+process gets its role's Zenoh config (mutual TLS or usrpwd, access control) as ``--bus`` (the secure
+bus has no relay role yet: there the station receives NatNet and relays the poses itself), the
 station listens on the directory's endpoint (its port, not ``--bus-port``), and the team and drones
 must be the directory's. ``--secure`` without DIR makes a fresh TLS directory for this mission in a
-temporary folder, removed at exit. The console and ``--fly`` take an endpoint, not a config file,
-so they get the TLS files in the endpoint's ``#`` metadata (their role, without its own access
+temporary folder, removed at exit. The console and ``--fly`` take an endpoint, not a config file, so
+they get the TLS files in the endpoint's ``#`` metadata (their role, without its own access
 control); a usrpwd directory cannot be used with them (``--no-console``, no ``--fly``).
 """
 
@@ -85,6 +89,10 @@ def _bus_args(flag: str, hub: str, bus: Path | str | None) -> list[str]:
     return ["--bus", str(bus)] if bus is not None else [flag, hub]
 
 
+def _natnet_args(natnet_port: int) -> list[str]:
+    return ["--mocap", f"natnet:{natnet_port}", "--mocap-server", f"127.0.0.1:{natnet_port - 1}"]
+
+
 def station_argv(
     mission: Path | str,
     team: str,
@@ -93,8 +101,10 @@ def station_argv(
     lockstep: bool = False,
     *,
     bus: Path | str | None = None,
+    relay: bool = True,
 ) -> list[str]:
-    """``groundstation station`` as the simulated stack runs it (NatNet from the SITL);
+    """``groundstation station`` as the simulated stack runs it: the mocap from the relay
+    process (``relay``), or NatNet from the SITL received and relayed by the station itself;
     ``bus``: its Zenoh config file (the secure stack) instead of listening on ``hub``."""
     return [
         "station",
@@ -102,10 +112,23 @@ def station_argv(
         "--team",
         team,
         *_bus_args("--bus-listen", hub, bus),
-        "--mocap",
-        f"natnet:{natnet_port}",
-        "--mocap-server",
-        f"127.0.0.1:{natnet_port - 1}",
+        *(["--mocap", "relay"] if relay else _natnet_args(natnet_port)),
+        *(["--lockstep"] if lockstep else []),
+    ]
+
+
+def relay_argv(
+    mission: Path | str, team: str, hub: str, natnet_port: int, lockstep: bool = False
+) -> list[str]:
+    """``groundstation relay``: NatNet from the SITL in, the poses to the companions."""
+    return [
+        "relay",
+        str(mission),
+        "--team",
+        team,
+        "--bus-connect",
+        hub,
+        *_natnet_args(natnet_port),
         *(["--lockstep"] if lockstep else []),
     ]
 
@@ -186,9 +209,14 @@ def start_processes(args: argparse.Namespace, ids: list[int], layout=None) -> li
     def bus(role: str) -> Path | None:
         return None if layout is None else layout.config(role)
 
-    station = station_argv(m, t, hub, args.natnet_port, ls, bus=bus("station"))
+    # the mocap relay apart from the station (its death must not take the drones' navigation);
+    # the secure bus has no relay role yet, so there the station relays the mocap itself
+    relay = layout is None
+    station = station_argv(m, t, hub, args.natnet_port, ls, bus=bus("station"), relay=relay)
     procs = [Proc("station", [*exe, *station])]
     time.sleep(0.3)
+    if relay:
+        procs.append(Proc("relay", [*exe, *relay_argv(m, t, hub, args.natnet_port, ls)]))
     sitl = sitl_argv(
         m,
         t,

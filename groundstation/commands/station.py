@@ -16,6 +16,12 @@ import signal
 import sys
 from typing import Any
 
+MOCAP_HELP = (
+    "natnet[:PORT] (OptiTrack NatNet received here, data port default 1511, and relayed to the "
+    "companions), relay (poses and health from `groundstation relay`, a process of its own), "
+    "bus (the SITL's bus poses; default) or none"
+)
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("mission", nargs="?", default=None, help="mission file to load at start")
@@ -39,12 +45,34 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="Zenoh endpoint to connect to (e.g. a router); repeatable",
     )
     p.add_argument("--bus", default=None, help="Zenoh JSON5 config file (router, TLS, ...)")
+    add_mocap_flags(p)
+    p.add_argument(
+        "--handover",
+        type=float,
+        default=None,
+        help="m: the flight controllers' own take-off height before force control (0.5)",
+    )
+    p.add_argument(
+        "--no-mocap-check",
+        action="store_true",
+        help="preflight: a missing mocap health is a warning, not a failure",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulation only: take the clock from the lockstep SITL (groundstation sitl "
+        "--lockstep) on gs/<team>/sim/clock and acknowledge every tick",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log every event")
+
+
+def add_mocap_flags(p: argparse.ArgumentParser, mocap_help: str = MOCAP_HELP) -> None:
+    """The mocap flags the station and the relay share (the configuration file's ``mocap``)."""
     p.add_argument(
         "--mocap",
         default=None,
         metavar="SOURCE",
-        help="natnet[:PORT] (OptiTrack NatNet, data port default 1511), bus (the SITL's bus "
-        "poses; default) or none",
+        help=mocap_help,
     )
     p.add_argument("--mocap-host", default=None, help="address to receive NatNet on (127.0.0.1)")
     p.add_argument(
@@ -79,24 +107,6 @@ def configure(p: argparse.ArgumentParser) -> None:
         default=None,
         help="rigid body (id or name) of the payload, or 'none' (default 101)",
     )
-    p.add_argument(
-        "--handover",
-        type=float,
-        default=None,
-        help="m: the flight controllers' own take-off height before force control (0.5)",
-    )
-    p.add_argument(
-        "--no-mocap-check",
-        action="store_true",
-        help="preflight: a missing mocap health is a warning, not a failure",
-    )
-    p.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="simulation only: take the clock from the lockstep SITL (groundstation sitl "
-        "--lockstep) on gs/<team>/sim/clock and acknowledge every tick",
-    )
-    p.add_argument("-v", "--verbose", action="store_true", help="log every event")
 
 
 def _body(s: str) -> int | str:
@@ -110,6 +120,22 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
     bus = {k: v for k, v in bus.items() if v is not None}
     if bus:
         out["bus"] = bus
+    mocap = mocap_overrides(args)
+    if mocap:
+        out["mocap"] = mocap
+    if args.team is not None:
+        out["team"] = args.team
+    if args.handover is not None:
+        out["handover"] = args.handover
+    if args.no_mocap_check:
+        out["preflight"] = {"mocap_required": False}
+    if args.lockstep:
+        out["lockstep"] = True
+    return out
+
+
+def mocap_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The mocap flags given, shaped as the configuration file's ``mocap`` section."""
     mocap = {
         "source": args.mocap,
         "host": args.mocap_host,
@@ -129,17 +155,7 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         mocap["bodies"] = bodies
     if args.payload_body is not None:
         mocap["payload"] = None if args.payload_body == "none" else _body(args.payload_body)
-    if mocap:
-        out["mocap"] = mocap
-    if args.team is not None:
-        out["team"] = args.team
-    if args.handover is not None:
-        out["handover"] = args.handover
-    if args.no_mocap_check:
-        out["preflight"] = {"mocap_required": False}
-    if args.lockstep:
-        out["lockstep"] = True
-    return out
+    return mocap
 
 
 def run(args: argparse.Namespace) -> int:
@@ -203,8 +219,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"station for team {cfg.station.team} on {where}; mocap {cfg.mocap}; "
             f"mission {mission.model.name if mission else '(none: upload one)'}\n"
-            f"  drive it: from groundstation.client import connect_sync; "
-            f"gs = connect_sync({where.split(', ')[0]!r}, {cfg.station.team!r})",
+            f"  drive it: {_client_hint(cfg)}",
             flush=True,
         )
         await task
@@ -214,6 +229,22 @@ def run(args: argparse.Namespace) -> int:
         return asyncio.run(main())
     except KeyboardInterrupt:
         return 130
+
+
+def _client_hint(cfg: Any) -> str:
+    """How a script reaches this station: its endpoint, or with a config file (whose endpoints
+    and credentials are the station's own, not a client's) a client's config for the same bus."""
+    team = cfg.station.team
+    if cfg.bus.config_file is None:
+        first = [*cfg.bus.listen, *cfg.bus.connect][0]
+        return (
+            f"from groundstation.client import connect_sync; gs = connect_sync({first!r}, {team!r})"
+        )
+    return (
+        f"from groundstation.client import connect_sync; gs = connect_sync(None, {team!r}, "
+        "config_file='CLIENT.json5') with a client's Zenoh config for this bus (a secure "
+        "directory's: groundstation secure show DIR)"
+    )
 
 
 async def _stop_when_landed(svc, stop: asyncio.Event, timeout: float = 90.0) -> None:

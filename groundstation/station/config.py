@@ -6,7 +6,7 @@ file. Unknown fields are refused with their path (``extra="forbid"``)::
     team: team1
     bus: {listen: ["tcp/127.0.0.1:7447"]}        # or connect: [...] / config_file: zenoh.json5
     mocap:
-      source: natnet:1511                        # natnet[:PORT] | bus | none
+      source: natnet:1511                        # natnet[:PORT] | relay | bus | none
       host: 127.0.0.1                            # address to receive on
       multicast: 239.255.42.99                   # optional group to join
       server: 192.168.1.10:1510                  # optional Motive command port (names, version)
@@ -64,8 +64,8 @@ class MocapSpec(_M):
     @classmethod
     def _source(cls, v: str) -> str:
         kind, _, port = v.partition(":")
-        if kind not in ("natnet", "bus", "none") or (port and kind != "natnet"):
-            raise ValueError("expected natnet[:PORT], bus or none")
+        if kind not in ("natnet", "relay", "bus", "none") or (port and kind != "natnet"):
+            raise ValueError("expected natnet[:PORT], relay, bus or none")
         if port and not (port.isdigit() and 0 < int(port) < 65536):
             raise ValueError(f"bad NatNet port {port!r}")
         return v

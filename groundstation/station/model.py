@@ -55,6 +55,10 @@ DECISION_LATE_S = 0.5
 this (a starved worker) is refused rather than applied (the team would jump into the blend)."""
 
 
+MISSION_SUFFIXES = (".yaml", ".yml", ".json")
+"""What ``load_mission`` reads on the station's host (a client cannot make it read any file)."""
+
+
 class Outbox(Protocol):
     """Where the model's effects go (the shell publishes them; tests record them)."""
 
@@ -645,13 +649,24 @@ class StationModel:
         self._require(Ev.LOAD, now)
         from pathlib import Path
 
+        from groundstation.mission.loader import MissionError, read_text
+
         p = Path(req.path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as e:
+        if "\0" in req.path or p.suffix.lower() not in MISSION_SUFFIXES:
             raise refused(
-                f"cannot read {req.path} on the station: {e}", code="invalid_mission"
-            ) from e
+                f"{req.path!r} is not a mission file path: the station loads only "
+                f"{', '.join(MISSION_SUFFIXES)} files",
+                code="invalid_mission",
+            )
+        try:
+            if not p.is_file():
+                raise refused(f"no mission file {req.path} on the station", code="invalid_mission")
+            text = read_text(p, api.MAX_MISSION_BYTES)
+        except MissionError as e:
+            why = "; ".join(i.message for i in e.issues)
+            raise refused(
+                f"cannot load {req.path} on the station: {why}", code="invalid_mission"
+            ) from None
         return self._api_upload_mission(api.UploadMission(text=text, filename=str(p)), now)
 
     def _api_validate(self, req: api.ValidateRequest, now: float) -> api.ValidationResult:

@@ -39,6 +39,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -52,6 +53,9 @@ import numpy as np
 from groundstation.bus import api, keys
 from groundstation.bus import codec as c
 from groundstation.bus.session import AsyncBus, BusConfig, hub_config
+from groundstation.mocap.health import HealthConfig
+from groundstation.mocap.ingest import PAYLOAD_ID_BASE
+from groundstation.mocap.relay import MocapMap, PoseRelay, RelayStats
 from groundstation.station.handler import PendingDecision, StationApi
 from groundstation.station.model import (
     DecisionJob,
@@ -73,27 +77,12 @@ DRONES_HZ = 10.0
 POSES_HZ = 30.0
 DECISIONS_QUEUED = 8
 """Decisions waiting for or on the worker at most; more are refused with code ``busy``."""
+RELAY_SILENT = 1.0
+"""s without a health report from the mocap relay process before every drone's mocap is LOST."""
+BUS_MAP = MocapMap(payload=PAYLOAD_ID_BASE + 1)
+"""Bodies of bus poses (:class:`~groundstation.mocap.ingest.BusPoseSource`): drone i is body i."""
 
-
-@dataclass
-class MocapMap:
-    """Which mocap body is which drone (and the payload)."""
-
-    bodies: dict[int | str, int] = field(default_factory=dict)
-    """Rigid-body id or name → drone id; empty: body id = drone id."""
-    payload: int | str | None = None
-    """Rigid-body id or name of the payload, if it is tracked (default: id 100 + team index)."""
-
-    def drone_of(self, body_id: int, name: str | None) -> int | None:
-        if not self.bodies:
-            return body_id
-        if name is not None and name in self.bodies:
-            return self.bodies[name]
-        return self.bodies.get(body_id)
-
-    def is_payload(self, body_id: int, name: str | None) -> bool:
-        p = self.payload
-        return p is not None and (p == body_id or (name is not None and p == name))
+__all__ = ["MocapMap", "ServiceConfig", "StationService"]
 
 
 @dataclass
@@ -101,8 +90,10 @@ class ServiceConfig:
     station: StationConfig = field(default_factory=StationConfig)
     bus: BusConfig = field(default_factory=hub_config)
     mocap: str = "bus"
-    """"natnet[:PORT]" (OptiTrack NatNet on 127.0.0.1:PORT), "bus" (the SITL's bus poses,
-    not relayed: the companions already get them), or "none"."""
+    """"natnet[:PORT]" (OptiTrack NatNet on 127.0.0.1:PORT, relayed to the companions here),
+    "relay" (the poses and health from ``groundstation relay``, a process of its own), "bus"
+    (the SITL's bus poses, health checked here; not relayed: the companions already get them),
+    or "none"."""
     mocap_host: str = "127.0.0.1"
     mocap_multicast: str | None = None
     mocap_axis: str = "yup"
@@ -126,11 +117,10 @@ class ServiceConfig:
 
 @dataclass
 class ServiceStats:
-    pose_latency: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
-    """s, mocap sample received → its pose published (inside the station)."""
-    poses_relayed: int = 0
-    poses_rejected: int = 0
-    unmapped_bodies: int = 0
+    relay: RelayStats = field(default_factory=RelayStats)
+    """The pose path's: latency (sample received → its pose put), relayed, rejected, unmapped."""
+    relay_reports: int = 0
+    """Health reports taken from the mocap relay process (``mocap="relay"``)."""
     malformed: dict[str, int] = field(default_factory=dict)
     setpoint_late_max: float = 0.0
     setpoint_ticks: int = 0
@@ -221,11 +211,10 @@ class StationService:
         self.api: StationApi = None  # type: ignore[assignment]
         self._sp_stampers: dict[int, c.Stamper] = {}
         self._stream_pubs: dict[str, Callable[[bytes], None]] = {}
-        self._declared: list[Any] = []
-        """Publishers declared here (not through the bus's cache), undeclared at the end."""
-        self._pose_stampers: dict[int, c.Stamper] = {}
-        self._health: dict[int, Any] = {}
-        self._relays: dict[int, tuple[Any, c.Stamper, Callable[[bytes], None]]] = {}
+        self._relay: PoseRelay | None = None
+        self._relay_health: list[tuple[int, api.MocapHealth]] = []
+        self._relay_seen = -math.inf
+        """Clock time of the relay process's newest health report (``mocap="relay"``)."""
         self._status_dirty = True
         self._queryable = None
         self._mocap_source = None
@@ -259,24 +248,8 @@ class StationService:
         """What :meth:`_put_stream` calls for ``key`` (cached: one declared publisher a key)."""
         send = self._stream_pubs.get(key)
         if send is None:
-            if self.cfg.lockstep or self.cfg.express_streams:
-                reliable = self.cfg.lockstep
-                bus = self.bus
-
-                def send(data: bytes) -> None:
-                    bus.publish(key, data, reliable=reliable)
-
-            else:
-                import zenoh
-
-                pub = self.bus.session.declare_publisher(
-                    key,
-                    congestion_control=zenoh.CongestionControl.DROP,
-                    priority=zenoh.Priority.DATA,
-                    express=False,
-                )
-                self._declared.append(pub)
-                send = pub.put
+            reliable = self.cfg.lockstep
+            send = self.bus.stream_sender(key, reliable=reliable, express=self.cfg.express_streams)
             self._stream_pubs[key] = send
         return send
 
@@ -504,13 +477,15 @@ class StationService:
         spec = self.cfg.mocap
         if spec == "none":
             return None
-        if spec == "bus":
+        if spec in ("bus", "relay"):
             from groundstation.mocap.ingest import BusPoseSource
 
+            if spec == "relay":
+                self.bus.subscribe_thread(keys.mocap_health_key(self.team), self._on_relay_report)
             return BusPoseSource(self.bus, team=self.team, clock=self.clock)
         kind, _, port = spec.partition(":")
         if kind != "natnet":
-            raise ValueError(f"mocap source {spec!r}: expected natnet[:PORT], bus or none")
+            raise ValueError(f"mocap source {spec!r}: expected natnet[:PORT], relay, bus or none")
         from groundstation.mocap.ingest import NatNetSource
 
         data_port = int(port or 1511)
@@ -524,72 +499,44 @@ class StationService:
             clock=self.clock,
         )
 
-    def _health_of(self, drone: int) -> Any:
-        h = self._health.get(drone)
-        if h is None:
-            from groundstation.mocap.health import BodyHealth, HealthConfig
+    @property
+    def _mocap_map(self) -> MocapMap:
+        """Bus poses name their drone in the key; NatNet bodies go through the configured map."""
+        return BUS_MAP if self.cfg.mocap in ("bus", "relay") else self.cfg.mocap_map
 
-            h = BodyHealth(
-                drone, HealthConfig(rate_hz=self.cfg.mocap_rate_hz, max_speed=self.cfg.max_speed)
+    def _pose_relay(self) -> PoseRelay:
+        """The pose path (the mocap thread's): health per drone; the poses put on the bus unless
+        they are on it already (``bus``, ``relay``)."""
+        if self._relay is None:
+            self._relay = PoseRelay(
+                self.team,
+                self._ids,
+                self._stream_sender,
+                mocap_map=self._mocap_map,
+                health=HealthConfig(rate_hz=self.cfg.mocap_rate_hz, max_speed=self.cfg.max_speed),
+                relay=self.cfg.mocap not in ("bus", "relay", "none"),
+                lockstep=self.cfg.lockstep,
+                clock=self.clock,
+                stats=self.stats.relay,
             )
-            self._health[drone] = h
-        return h
-
-    def _relay_ctx(self, drone: int) -> tuple[Any, c.Stamper, Callable[[bytes], None]]:
-        """The mocap thread's per-drone state: health, pose stamper, the put of its pose key
-        (built once)."""
-        ctx = self._relays.get(drone)
-        if ctx is None:
-            ctx = (
-                self._health_of(drone),
-                self._pose_stampers.setdefault(drone, c.Stamper(drone, self.wall_ns)),
-                self._stream_sender(keys.pose_key(self.team, drone)),
-            )
-            self._relays[drone] = ctx
-        return ctx
+        return self._relay
 
     def _on_samples(self, samples: list) -> None:
         """The mocap thread: one frame's samples. Each accepted drone pose is relayed at once
-        (the pose path never waits for the station's loop); the bookkeeping goes to the loop."""
-        relay = self.cfg.mocap not in ("bus", "none")
-        lockstep = self.cfg.lockstep
-        mmap = self.cfg.mocap_map
-        ids = self._ids
-        stats = self.stats
-        clock = self.clock
-        put = self._put_stream
-        now = clock()
-        wall = self.wall_ns()
-        book: list[tuple[int, Any]] = []
-        payload = None
-        for s in samples:
-            if mmap.is_payload(s.body_id, s.name):
-                if s.valid:
+        (the pose path never waits for the station's loop); the bookkeeping goes to the loop.
+        Poses from the relay process were checked there: they are booked as they come."""
+        now = self.clock()
+        if self.cfg.mocap == "relay":
+            mmap, ids = BUS_MAP, self._ids
+            book = []
+            payload = None
+            for s in samples:
+                if mmap.is_payload(s.body_id, s.name):
                     payload = s.pos
-                    if relay:
-                        st = self._pose_stampers.setdefault(0, c.Stamper(0, self.wall_ns))
-                        put(keys.payload_pose_key(self.team), st.encode(c.Pose(s.pos)))
-                continue
-            drone = mmap.drone_of(s.body_id, s.name)
-            if drone is None or drone not in ids:
-                stats.unmapped_bodies += 1
-                continue
-            health, st, send = self._relay_ctx(drone)
-            if not health.update(s, now):
-                stats.poses_rejected += 1
-                continue
-            if relay and s.valid:
-                if lockstep:  # the simulated mocap's stamp is the measurement's time
-                    stamp = round(s.t_mocap * 1e9)
-                else:
-                    age = max(now - s.t_rx, 0.0) + max(s.latency, 0.0)  # measurement time
-                    stamp = wall - int(age * 1e9)
-                data = c.encode(c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=stamp)
-                st.seq = (st.seq + 1) & 0xFFFFFFFF
-                send(data)
-                stats.poses_relayed += 1
-                stats.pose_latency.append(clock() - s.t_rx)
-            book.append((drone, s))
+                elif (d := mmap.drone_of(s.body_id, s.name)) in ids:
+                    book.append((d, s))
+        else:
+            book, payload = self._pose_relay().process(samples, now, self.wall_ns())
         self._to_loop(self._book, book, payload, now)
 
     def _book(self, book: list[tuple[int, Any]], payload: Any, now: float) -> None:
@@ -599,14 +546,31 @@ class StationService:
         if payload is not None:
             self.model.on_payload_pose(payload, now)
 
+    def _on_relay_report(self, key: str, data: bytes) -> None:
+        """Zenoh's thread: the relay process's health of every body."""
+        try:
+            rep = api.MocapReport.model_validate_json(data)
+        except ValueError:
+            self.stats.malformed["MocapReport"] = self.stats.malformed.get("MocapReport", 0) + 1
+            return
+        self.stats.relay_reports += 1
+        self._relay_health = [(b.id, b.health) for b in rep.bodies if b.id in self._ids]
+        self._relay_seen = self.clock()
+
     def _check_health(self) -> None:
-        """The mocap thread, ~10 Hz: time-based health transitions, then the states to the loop."""
+        """The mocap thread, ~10 Hz: time-based health transitions, then the states to the loop.
+        With the relay process, its newest report, or LOST for every drone when it is silent."""
         now = self.clock()
-        out = []
-        for drone, h in list(self._health.items()):
-            h.check(now)
-            h.pop_events()  # the model reports changes of state; keep the list from growing
-            out.append((drone, _health_model(h, now)))
+        if self.cfg.mocap == "relay":
+            age = now - self._relay_seen
+            if age > RELAY_SILENT:
+                why = "no report yet" if math.isinf(age) else f"silent for {age:.1f} s"
+                lost = api.MocapHealth(state="LOST", reason=f"mocap relay {why}")
+                out = [(d, lost) for d in self._ids]
+            else:
+                out = list(self._relay_health)
+        else:
+            out = self._pose_relay().check(now)
         self._to_loop(self._book_health, out, now)
 
     def _book_health(self, out: list[tuple[int, api.MocapHealth]], now: float) -> None:
@@ -786,22 +750,5 @@ class StationService:
                 self._queryable.undeclare()
             if self._decisions is not None:
                 self._decisions.shutdown(wait=False, cancel_futures=True)
-            for pub in self._declared:
-                with contextlib.suppress(Exception):
-                    pub.undeclare()
-            self._declared.clear()
             self._stream_pubs.clear()
             self.bus.close()
-
-
-def _health_model(h: Any, now: float) -> api.MocapHealth:
-    """A :class:`~groundstation.mocap.health.BodyHealth` as the API shows it."""
-    lat = h.latency(now)
-    return api.MocapHealth(
-        state=h.state.name,
-        rate_hz=h.rate(now),
-        latency_ms=-1.0 if lat is None else 1e3 * lat,
-        dropouts=h.counters.dropouts,
-        outliers=h.counters.outliers,
-        reason="" if h.state.name == "OK" else h.reason,
-    )

@@ -1,5 +1,6 @@
-"""The simulated stack as ``groundstation sim`` starts it (station with NatNet mocap, SITL,
-companions), as separate processes, plus a passive bus recorder of truth and setpoints."""
+"""The simulated stack as ``groundstation sim`` starts it (station, mocap relay with NatNet from
+the SITL, SITL, companions), as separate processes, plus a passive bus recorder of truth and
+setpoints."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 from groundstation.bus import api, keys
 from groundstation.bus import codec as c
 from groundstation.bus.session import AsyncBus, member_config
-from groundstation.commands.sim import companion_argv, sitl_argv, station_argv
+from groundstation.commands.sim import companion_argv, relay_argv, sitl_argv, station_argv
 from groundstation.sitl.publish import decode_truth, truth_key
 from tests.e2e.conftest import Ports, Procs
 from tests.sitl.conftest import free_base_port
@@ -42,23 +43,22 @@ def start_stack(
     truth_hz: float = 50.0,
     lockstep: bool = False,
     sitl_extra: tuple[str, ...] = (),
-    bus_poses: bool = False,
+    relay: bool = True,
 ):
     """The stack as ``groundstation sim`` (``--lockstep``) starts it, with the truth topic.
-    ``bus_poses``: the SITL publishes the poses on the bus itself (as a mocap relay separate from
-    the station would) and the station reads them there, instead of NatNet through the station."""
+    ``relay=False``: no relay process; the station receives NatNet and relays the poses itself
+    (``groundstation station --mocap natnet``, the one-process layout)."""
     natnet = free_base_port(1) + 1  # the SITL serves NatNet commands one port below
     hub = ports.hub
     ls = ["--lockstep"] if lockstep else []
-    station = station_argv(mission, team, hub, natnet, lockstep)
+    station = station_argv(mission, team, hub, natnet, lockstep, relay=relay)
     sitl = sitl_argv(
         mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz),
         *ls, *sitl_extra,
     )  # fmt: skip
-    if bus_poses:
-        station += ["--mocap", "bus"]
-        sitl = [a for a in sitl if a != "--no-bus-poses"]
     procs.start("station", *station)
+    if relay:
+        procs.start("relay", *relay_argv(mission, team, hub, natnet, lockstep))
     procs.start("sitl", *sitl)
     for i in IDS:
         procs.start(

@@ -174,7 +174,7 @@ def test_lockstep_figures_do_not_depend_on_load(procs, ports, tmp_path):
     acknowledged, and no lockstep fault (every participant answered every period)."""
     idle = fly_exp1(procs, ports, "li", lockstep=True, sitl_extra=FAST)
     _check_flight(procs, *idle)
-    procs.procs[1].stop()  # the SITL first
+    next(p for p in procs.procs if p.name == "sitl").stop()  # the SITL first
     procs.stop_all()
     with busy_cores():
         loaded = fly_exp1(procs, ports, "lo", lockstep=True, sitl_extra=FAST)

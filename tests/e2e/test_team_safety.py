@@ -96,10 +96,8 @@ async def _wait_down(rec: Recorder, timeout: float) -> None:
     raise TimeoutError("the team did not come down")
 
 
-def _kill_station_mid_flight(procs, ports, team: str, bus_poses: bool) -> Outcome:
-    stack = start_stack(
-        procs, ports, MISSION, team, lockstep=True, sitl_extra=FAST, bus_poses=bus_poses
-    )
+def _kill_station_mid_flight(procs, ports, team: str, relay: bool) -> Outcome:
+    stack = start_stack(procs, ports, MISSION, team, lockstep=True, sitl_extra=FAST, relay=relay)
     rec = Recorder()
 
     async def main() -> float:
@@ -111,7 +109,7 @@ def _kill_station_mid_flight(procs, ports, team: str, bus_poses: bool) -> Outcom
             await gs.start()
             await gs.wait_until(lambda s: s.plan_time > 9.0, 120, what="the first pass")
         t_fault = rec.frames[-1].t_sim
-        procs.procs[0].kill()  # the station
+        next(p for p in procs.procs if p.name == "station").kill()
         await _wait_down(rec, 120)
         return t_fault
 
@@ -125,20 +123,20 @@ def _kill_station_mid_flight(procs, ports, team: str, bus_poses: bool) -> Outcom
 
 
 def test_station_killed_mid_flight_the_companions_lower_the_payload_and_land(procs, ports):
-    """SIGKILL of the station in the middle of the first pass, payload airborne, the mocap on the
-    bus from its own relay (here the SITL): every companion holds, then lowers the payload at
-    0.3 m/s on its own (they lost the station together, so they descend together), moves clear
-    of it, and lands."""
-    _check(_kill_station_mid_flight(procs, ports, "sk", bus_poses=True))
+    """SIGKILL of the station in the middle of the first pass, payload airborne, the mocap from
+    its own relay process (``groundstation sim``'s layout): every companion holds, then lowers
+    the payload at 0.3 m/s on its own (they lost the station together, so they descend
+    together), moves clear of it, and lands."""
+    _check(_kill_station_mid_flight(procs, ports, "sk", relay=True))
 
 
 def test_station_killed_while_it_relays_the_mocap_is_a_navigation_loss(procs, ports):
-    """The same with NatNet through the station (``groundstation sim``'s layout): the station
-    was also every drone's pose relay, so its death is a loss of external navigation, and each
-    flight controller's EKF failsafe lands on its own. Measured, not yet acceptable: the payload
-    lands at ~1 m/s and drones come within centimetres (FAULTS.md); this test holds the team to
-    landing with motors off, and records the rest until the pose path no longer depends on the
-    station (issue 12)."""
-    o = _kill_station_mid_flight(procs, ports, "sn", bus_poses=False)
+    """The same with NatNet through the station (``groundstation station --mocap natnet``, the
+    one-process layout, still what ``sim --secure`` runs): the station was also every drone's
+    pose relay, so its death is a loss of external navigation, and each flight controller's EKF
+    failsafe lands on its own. Not acceptable: the payload lands at ~1 m/s and drones come within
+    centimetres (FAULTS.md); this test holds the team to landing with motors off and documents
+    why the relay is a process of its own."""
+    o = _kill_station_mid_flight(procs, ports, "sn", relay=False)
     assert all(z < 0.15 for z in o.final_z.values()), o.summary()
     assert all(f == 0.0 for f in o.final_thrust.values()), o.summary()

@@ -219,22 +219,24 @@ def _internal(rep: api.Reply, text: str) -> bool:
     )
 
 
-KNOWN = [
-    Known(
-        "load_mission_too_big",  # _api_load_mission builds UploadMission: ValidationError
-        "idle",
-        "load_mission",
-        lambda: json.dumps({"path": files()[1]}).encode(),
-        lambda payload, rep: _internal(rep, "string_too_long"),
-    ),
-    Known(
-        "load_mission_nul_in_path",  # Path.read_text raises ValueError, not OSError
-        "idle",
-        "load_mission",
-        lambda: b'{"path": "m\\u0000.yaml"}',
-        lambda payload, rep: _internal(rep, "null byte"),
-    ),
-]
+KNOWN: list[Known] = []
+"""None open: the two ``load_mission`` bugs found here are regression tests below."""
+
+
+@pytest.mark.parametrize(
+    ("path", "why"),
+    [
+        (lambda: files()[1], "the limit is 262144 bytes"),  # was: ValidationError → internal
+        (lambda: "m\u0000.yaml", "not a mission file path"),  # was: ValueError → internal
+        (lambda: "/etc/passwd", "not a mission file path"),  # any file of the station's host
+        (lambda: "/nonexistent/m.yaml", "no mission file"),
+    ],
+)
+def test_load_mission_refuses_what_it_cannot_load_with_its_reason(path, why) -> None:
+    _, rep = call("idle", "load_mission", json.dumps({"path": path()}).encode())
+    assert not rep.ok and rep.error is not None and rep.error.code == "invalid_mission", rep
+    assert why in rep.error.message, rep.error.message
+    assert problem("load_mission", rep) is None
 
 
 @pytest.mark.parametrize(

@@ -68,3 +68,23 @@ def test_missing_file_and_bad_body_flag(tmp_path) -> None:
         load_config(tmp_path / "nope.yaml")
     with pytest.raises(SystemExit, match="expected BODY=DRONE"):
         cmd.overrides(_args("--body", "quad_a"))
+
+
+def test_the_started_line_tells_how_to_connect_for_an_endpoint_and_for_a_config_file() -> None:
+    from groundstation.bus.session import BusConfig
+    from groundstation.commands.station import _client_hint
+    from groundstation.station.service import ServiceConfig
+
+    cfg = ServiceConfig()
+    cfg.bus = BusConfig(listen=["tcp/127.0.0.1:7447"])
+    assert "connect_sync('tcp/127.0.0.1:7447', 'team1')" in _client_hint(cfg)
+    cfg.bus = BusConfig(config_file="/etc/gs/station/zenoh.json5")
+    hint = _client_hint(cfg)
+    assert "zenoh.json5" not in hint  # the station's own file is no client's
+    assert "connect_sync(None, 'team1', config_file=" in hint and "secure show" in hint
+
+
+def test_mocap_source_relay_is_accepted_and_a_typo_is_named() -> None:
+    assert load_config(None, {"mocap": {"source": "relay"}}).service_config().mocap == "relay"
+    with pytest.raises(ConfigError, match="natnet\\[:PORT\\], relay, bus or none"):
+        load_config(None, {"mocap": {"source": "relais"}})

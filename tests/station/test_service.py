@@ -103,8 +103,8 @@ def test_natnet_in_poses_out_health_and_api() -> None:
     assert drones[1].mocap.state == "OK" and 80 <= drones[1].mocap.rate_hz <= 120
     assert later[3].mocap.state == "LOST" and later[1].mocap.state == "OK"
     assert any(e.code == "mocap" and e.drone == 3 and "LOST" in e.text for e in events), events
-    assert svc.stats.poses_rejected == 1
-    lat = sorted(svc.stats.pose_latency)
+    assert svc.stats.relay.poses_rejected == 1
+    lat = sorted(svc.stats.relay.pose_latency)
     print(
         f"pose in → out inside the station: p50 {1e6 * lat[len(lat) // 2]:.0f} µs, "
         f"p99 {1e6 * lat[int(0.99 * len(lat))]:.0f} µs over {len(lat)}"
