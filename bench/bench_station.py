@@ -444,7 +444,11 @@ def _relay_child(natnet_port: int, relay_port: int, bus_port: int, rate: float, 
         mocap_rate_hz=rate,
     )
     bus = BusConfig(listen=[loopback(relay_port)], connect=[loopback(bus_port)])
-    n = int(conn.recv())
+    n, rt = conn.recv()
+    if rt:
+        from groundstation.mocap.relay_service import realtime_priority
+
+        print(f"[relay] {realtime_priority(rt)}", flush=True)
     svc = RelayService(cfg, range(1, n + 1), bus)
     frame_times: deque[tuple[float, float]] = deque(maxlen=100_000)
     inner = svc._on_samples
@@ -742,7 +746,7 @@ class Rig:
                 target=_relay_child,
                 args=(self.natnet_port, self.relay_port, self.bus_port, args.rate, c4),
             )
-            self.relay_conn.send(n)
+            self.relay_conn.send((n, args.relay_realtime))
             self.procs.append(self.relay)
 
     def start(self, timeout: float = 150.0) -> float:
@@ -1493,6 +1497,13 @@ def main() -> None:
         "--what-if variants in turn, --repeat times (alternating); a table at the end",
     )
     ap.add_argument("--repeat", type=int, default=2, help="rounds of --compare")
+    ap.add_argument(
+        "--relay-realtime",
+        type=int,
+        default=0,
+        metavar="PRIO",
+        help="relay-process: run the relay under SCHED_FIFO at PRIO (needs root/CAP_SYS_NICE)",
+    )
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     t_start = time.monotonic()

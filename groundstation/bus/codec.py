@@ -47,6 +47,7 @@ class MsgType(IntEnum):
     COMMAND = 6
     ACK = 7
     SIM_TIME = 8
+    POSE_FRAME = 9
 
 
 # --- errors ---------------------------------------------------------------------------------------
@@ -261,7 +262,28 @@ class SimTime:
     mission_ns: int = -1
 
 
-Body = Pose | Setpoint | Telemetry | Observer | Event | Command | Ack | SimTime
+@dataclass(frozen=True, slots=True)
+class FrameBody:
+    """One body of a :class:`PoseFrame`: drone ``id`` (payload k: 100 + k)."""
+
+    id: int
+    pos: Vec3
+    quat: Quat = (1.0, 0.0, 0.0, 0.0)
+    valid: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class PoseFrame:
+    """Every body of one mocap frame, as the relay accepted it (``gs/<team>/mocap/frame``: relay
+    → station; the header's stamp is the frame's measurement time). Variable length: a count
+    and :data:`FRAME_BODY` per body, at most :data:`MAX_FRAME_BODIES`."""
+
+    bodies: tuple[FrameBody, ...]
+    frame: int = 0
+    """The mocap's frame number (u32)."""
+
+
+Body = Pose | Setpoint | Telemetry | Observer | Event | Command | Ack | SimTime | PoseFrame
 
 # --- layouts --------------------------------------------------------------------------------------
 
@@ -275,7 +297,11 @@ _BODY: dict[MsgType, struct.Struct] = {
     MsgType.COMMAND: struct.Struct("<B3xfff"),
     MsgType.ACK: struct.Struct("<IBB2x"),
     MsgType.SIM_TIME: struct.Struct("<qq"),
+    MsgType.POSE_FRAME: struct.Struct("<IH"),  # + count x FRAME_BODY
 }
+FRAME_BODY = struct.Struct("<HB3f4f")
+"""id, valid, pos, quat (w, x, y, z): 31 bytes."""
+MAX_FRAME_BODIES = 1000
 _FULL = {t: struct.Struct("<BBBBIq" + s.format[1:]) for t, s in _BODY.items()}
 _TYPE_OF: dict[type, MsgType] = {
     Pose: MsgType.POSE,
@@ -286,9 +312,11 @@ _TYPE_OF: dict[type, MsgType] = {
     Command: MsgType.COMMAND,
     Ack: MsgType.ACK,
     SimTime: MsgType.SIM_TIME,
+    PoseFrame: MsgType.POSE_FRAME,
 }
+_POSE, _POSE_TYPE, _POSE_VERSION = _FULL[MsgType.POSE], int(MsgType.POSE), _VERSION[MsgType.POSE]
 SIZES: dict[MsgType, int] = {t: s.size for t, s in _FULL.items()}
-"""Exact frame size per type (EVENT: size with empty text)."""
+"""Exact frame size per type (EVENT: size with empty text; POSE_FRAME: with no body)."""
 
 _isfinite = math.isfinite
 
@@ -301,10 +329,6 @@ def _finite(values: Sequence[float], what: str) -> None:
 
 def _fields(body: Body) -> tuple:
     """Body → flat tuple of struct fields (not the header)."""
-    if isinstance(body, Pose):
-        f = (*body.pos, *body.quat)
-        _finite(f, "pose")
-        return f
     if isinstance(body, Setpoint):
         f = (*body.pos, *body.vel, *body.acc, body.yaw, body.t)
         _finite(f, "setpoint")
@@ -337,8 +361,21 @@ def _fields(body: Body) -> tuple:
     raise FieldError(f"cannot encode {type(body).__name__}")
 
 
+def encode_pose(pos: Vec3, quat: Quat, *, src: int, seq: int, stamp_ns: int) -> bytes:
+    """``encode(Pose(pos, quat), ...)`` without building the Pose (the relay's hot path: 30
+    bodies a frame, 120 frames a second)."""
+    f = (*pos, *quat)
+    _finite(f, "pose")
+    try:
+        return _POSE.pack(MAGIC, _POSE_TYPE, _POSE_VERSION, src, seq & 0xFFFFFFFF, stamp_ns, *f)
+    except (struct.error, OverflowError) as exc:
+        raise FieldError(f"POSE: field out of range: {exc}") from exc
+
+
 def encode(body: Body, *, src: int, seq: int, stamp_ns: int) -> bytes:
     """One message → bytes; raises :class:`CodecError` rather than send NaN or bad fields."""
+    if type(body) is Pose:
+        return encode_pose(body.pos, body.quat, src=src, seq=seq, stamp_ns=stamp_ns)
     t = _TYPE_OF.get(type(body))
     if t is None:
         raise FieldError(f"cannot encode {type(body).__name__}")
@@ -354,9 +391,24 @@ def encode(body: Body, *, src: int, seq: int, stamp_ns: int) -> bytes:
                 )
                 + text
             )
+        if t is MsgType.POSE_FRAME:
+            assert isinstance(body, PoseFrame)
+            return _FULL[t].pack(*head, body.frame, len(body.bodies)) + _frame_bodies(body)
         return _FULL[t].pack(*head, *_fields(body))
     except (struct.error, OverflowError) as exc:
         raise FieldError(f"{t.name}: field out of range: {exc}") from exc
+
+
+def _frame_bodies(body: PoseFrame) -> bytes:
+    if len(body.bodies) > MAX_FRAME_BODIES:
+        raise FieldError(f"pose frame: {len(body.bodies)} bodies > {MAX_FRAME_BODIES}")
+    out = []
+    pack = FRAME_BODY.pack
+    for b in body.bodies:
+        f = (*b.pos, *b.quat)
+        _finite(f, f"pose frame body {b.id}")
+        out.append(pack(b.id, 1 if b.valid else 0, *f))
+    return b"".join(out)
 
 
 def _check_quat(q: Quat) -> None:
@@ -387,6 +439,13 @@ def peek_header(data: bytes) -> Header:
         if text_len > MAX_TEXT:
             raise FieldError(f"EVENT text length {text_len} > {MAX_TEXT}")
         size += text_len
+    elif mt is MsgType.POSE_FRAME:
+        if n < size:
+            raise SizeError(f"POSE_FRAME truncated: {n} bytes < {size}")
+        count = int.from_bytes(data[size - 2 : size], "little")
+        if count > MAX_FRAME_BODIES:
+            raise FieldError(f"POSE_FRAME: {count} bodies > {MAX_FRAME_BODIES}")
+        size += count * FRAME_BODY.size
     if n != size:
         kind = "truncated" if n < size else "oversize"
         raise SizeError(f"{mt.name} {kind}: {n} bytes, want {size}")
@@ -444,6 +503,17 @@ def decode(data: bytes | bytearray | memoryview, expect: type | None = None) -> 
         except ValueError as exc:
             raise FieldError(f"command: unknown code {v[0]}") from exc
         body = Command(code, v[1], v[2], v[3])
+    elif t is MsgType.POSE_FRAME:
+        bodies = []
+        for i, valid, *f in FRAME_BODY.iter_unpack(data[SIZES[t] :]):
+            _finite(f, f"pose frame body {i}")
+            if valid > 1:
+                raise FieldError(f"pose frame body {i}: valid flag {valid}")
+            q = (f[3], f[4], f[5], f[6])
+            if valid:
+                _check_quat(q)
+            bodies.append(FrameBody(i, (f[0], f[1], f[2]), q, bool(valid)))
+        body = PoseFrame(tuple(bodies), v[0])
     elif t is MsgType.SIM_TIME:
         if v[0] < 0 or v[1] < -1:
             raise FieldError(f"sim time: t_ns {v[0]} < 0 or mission_ns {v[1]} < -1")

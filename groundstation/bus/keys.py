@@ -101,6 +101,12 @@ def mocap_health_key(team: str) -> str:
     return f"{PREFIX}/{_team(team)}/mocap/health"
 
 
+def mocap_frame_key(team: str) -> str:
+    """``gs/<team>/mocap/frame``: every body the relay accepted in one mocap frame (codec
+    ``PoseFrame``), for the station: one message a frame instead of one a body."""
+    return f"{PREFIX}/{_team(team)}/mocap/frame"
+
+
 def sim_clock_key(team: str) -> str:
     """``gs/<team>/sim/clock``: the lockstep SITL's simulation time (codec ``SimTime``)."""
     return f"{PREFIX}/{_team(team)}/sim/clock"

@@ -138,8 +138,10 @@ class BodyHealth:
 
     # --- input -----------------------------------------------------------------------------------
 
-    def update(self, sample: BodySample, now: float) -> bool:
-        """One sample received at ``now``; True if accepted as the body's pose."""
+    def update(self, sample: BodySample, now: float, evaluate: bool = True) -> bool:
+        """One sample received at ``now``; True if accepted as the body's pose. With
+        ``evaluate=False`` the state is not re-evaluated: call :meth:`evaluate` with the same
+        ``now`` afterwards (the relay puts a frame's poses first, then books their health)."""
         c = self.counters
         cfg = self.config
         c.samples += 1
@@ -153,7 +155,8 @@ class BodyHealth:
                     self.last = None
                 else:
                     c.duplicates += 1
-                    self._evaluate(now)
+                    if evaluate:
+                        self._evaluate(now)
                     return False
             elif gap > 1:
                 c.dropouts += gap - 1
@@ -166,17 +169,20 @@ class BodyHealth:
         if not (sample.valid and math.isfinite(x + y + z)):
             c.invalid += 1
             self._invalid = True
-            self._evaluate(now)
+            if evaluate:
+                self._evaluate(now)
             return False
         if self._is_outlier(sample, now):
-            self._evaluate(now)
+            if evaluate:
+                self._evaluate(now)
             return False
         self.last = sample
         self._last_ok_rx = now
         self._invalid = False
         self._cand, self._cand_n = None, 0
         c.accepted += 1
-        self._evaluate(now)
+        if evaluate:
+            self._evaluate(now)
         return True
 
     def _jump(self, a: BodySample, b: BodySample) -> bool:
@@ -206,6 +212,10 @@ class BodyHealth:
         return True
 
     # --- state -----------------------------------------------------------------------------------
+
+    def evaluate(self, now: float) -> None:
+        """The state at ``now`` from what has been received (after ``update(..., False)``)."""
+        self._evaluate(now)
 
     def check(self, now: float) -> list[HealthEvent]:
         """Time-based transitions (rate, silence); returns the events this call made."""

@@ -524,3 +524,70 @@ class BusPoseSource:
             self.bus.close()
             self.bus = None
             self._own_bus = False
+
+
+class RelayFrameSource:
+    """The mocap relay's frames (``gs/<team>/mocap/frame``, codec ``PoseFrame``) → samples: one
+    message a mocap frame with every body the relay accepted (drone i is body i, payload k body
+    ``PAYLOAD_ID_BASE + k``), ``t_mocap`` its header stamp (s), ``t_rx`` = ``clock()``. On the
+    asyncio loop that called :meth:`start`, as the other sources."""
+
+    def __init__(self, bus: AsyncBus, team: str = "team1", clock: Callable[[], float] = time.time):
+        from groundstation.bus import keys
+
+        self.bus = bus
+        self.key = keys.mocap_frame_key(team)
+        self.clock = clock
+        self.stats = SourceStats()
+        self._sub: object | None = None
+        self._on_samples: OnSamples | None = None
+
+    async def start(self, on_samples: OnSamples) -> None:
+        self._on_samples = on_samples
+        loop = asyncio.get_running_loop()
+
+        def hop(sample) -> None:  # on a zenoh thread
+            with contextlib.suppress(RuntimeError):  # loop closed while zenoh still delivers
+                loop.call_soon_threadsafe(self._received, sample.payload.to_bytes())
+
+        self._sub = self.bus.session.declare_subscriber(self.key, hop)
+
+    def _received(self, payload: bytes) -> None:
+        samples = self.feed(payload)
+        if samples and self._on_samples is not None:
+            try:
+                self._on_samples(samples)
+            except Exception:  # a consumer's bug must not stop the receiver
+                self.stats.callback_errors += 1
+
+    def feed(self, payload: bytes, t_rx: float | None = None) -> list[BodySample]:
+        """One frame message → its samples ([] when malformed, counted by codec error)."""
+        from groundstation.bus import codec
+
+        st = self.stats
+        st.packets += 1
+        now = self.clock() if t_rx is None else t_rx
+        try:
+            h, fr = codec.decode(payload, expect=codec.PoseFrame)
+        except codec.CodecError as exc:
+            st.bad(type(exc).__name__)
+            return []
+        assert isinstance(fr, codec.PoseFrame)
+        st.frames += 1
+        st.last_frame = fr.frame
+        t = h.stamp_ns * 1e-9
+        out = []
+        for b in fr.bodies:
+            k = b.id - PAYLOAD_ID_BASE
+            name = f"payload{k}" if k > 0 else f"drone{b.id}"
+            if not b.valid:
+                st.invalid += 1
+            out.append(BodySample(b.id, name, b.pos, b.quat, b.valid, -1.0, fr.frame, t, now))
+        st.samples += len(out)
+        return out
+
+    def close(self) -> None:
+        if self._sub is not None:
+            with contextlib.suppress(Exception):  # already undeclared with its session
+                self._sub.undeclare()  # type: ignore[attr-defined]
+            self._sub = None

@@ -20,9 +20,11 @@ from typing import Any
 
 from groundstation.bus import api, keys
 from groundstation.bus import codec as c
+from groundstation.bus.codec import encode_pose
 from groundstation.mocap.health import BodyHealth, HealthConfig
 from groundstation.mocap.ingest import BodySample
 
+_IDENTITY = (1.0, 0.0, 0.0, 0.0)
 Sender = Callable[[str], Callable[[bytes], None]]
 """``sender(key)`` → the function that puts bytes on ``key`` (built once per key)."""
 
@@ -130,6 +132,7 @@ class PoseRelay:
         stats, ids, mmap, relay = self.stats, self.ids, self.map, self.relay
         clock = self.clock
         book: list[tuple[int, BodySample]] = []
+        seen: list[BodyHealth] = []
         payload = None
         for s in samples:
             if mmap.is_payload(s.body_id, s.name):
@@ -143,20 +146,23 @@ class PoseRelay:
                 stats.unmapped_bodies += 1
                 continue
             health, st, send = self._context(drone)
-            if not health.update(s, now):
+            seen.append(health)
+            if not health.update(s, now, evaluate=False):
                 stats.poses_rejected += 1
                 continue
             if relay and s.valid:
-                stamp = self._stamp(s, now, wall_ns)
-                data = c.encode(c.Pose(s.pos, s.quat), src=drone, seq=st.seq, stamp_ns=stamp)
+                stamp = self.stamp(s, now, wall_ns)
+                send(encode_pose(s.pos, s.quat, src=drone, seq=st.seq, stamp_ns=stamp))
                 st.seq = (st.seq + 1) & 0xFFFFFFFF
-                send(data)
                 stats.poses_relayed += 1
                 stats.pose_latency.append((now if clock is None else clock()) - s.t_rx)
             book.append((drone, s))
+        for health in seen:  # the health bookkeeping after every pose is out
+            health.evaluate(now)
         return book, payload
 
-    def _stamp(self, s: BodySample, now: float, wall_ns: int) -> int:
+    def stamp(self, s: BodySample, now: float, wall_ns: int) -> int:
+        """The bus stamp of sample ``s`` (ns): its measurement time (module docstring)."""
         if self.lockstep:  # the simulated mocap's stamp is the measurement's time
             return round(s.t_mocap * 1e9)
         age = max(now - s.t_rx, 0.0) + max(s.latency, 0.0)
@@ -166,7 +172,9 @@ class PoseRelay:
         if self._payload_send is None:
             self._payload_send = self.sender(keys.payload_pose_key(self.team))
         st = self._payload_stamper
-        data = c.encode(c.Pose(s.pos), src=0, seq=st.seq, stamp_ns=self._stamp(s, now, wall_ns))
+        data = encode_pose(
+            s.pos, _IDENTITY, src=0, seq=st.seq, stamp_ns=self.stamp(s, now, wall_ns)
+        )
         st.seq = (st.seq + 1) & 0xFFFFFFFF
         self._payload_send(data)
 

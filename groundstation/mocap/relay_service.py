@@ -2,9 +2,10 @@
 :class:`~groundstation.mocap.relay.PoseRelay`).
 
 It receives the mocap (NatNet), checks each body's health and puts each drone's pose on
-``gs/<team>/drone/<id>/pose`` for its companion, and the payload's; every 0.1 s it publishes the
-health of every body on ``gs/<team>/mocap/health`` (:class:`~groundstation.bus.api.MocapReport`)
-for the station (``--mocap relay``), which books the poses and the reports and no longer sits on
+``gs/<team>/drone/<id>/pose`` for its companion, and the payload's; then the whole frame as one
+message on ``gs/<team>/mocap/frame`` (codec ``PoseFrame``), and every 0.1 s the health of every
+body on ``gs/<team>/mocap/health`` (:class:`~groundstation.bus.api.MocapReport`), both for the
+station (``--mocap relay``), which books the frames and the reports and no longer sits on
 the drones' navigation path: a station that dies leaves the team its mocap, and the companions'
 own fallback (hold, lower the payload, land) flies on it.
 
@@ -30,12 +31,28 @@ from groundstation.bus import api, keys
 from groundstation.bus import codec as c
 from groundstation.bus.session import AsyncBus, BusConfig
 from groundstation.mocap.health import HealthConfig
-from groundstation.mocap.ingest import NatNetSource
+from groundstation.mocap.ingest import PAYLOAD_ID_BASE, NatNetSource
 from groundstation.mocap.relay import PoseRelay
 
 log = logging.getLogger("groundstation.relay")
 
 REPORT_HZ = 10.0
+
+
+def realtime_priority(priority: int) -> str:
+    """Ask Linux to run this process (and the threads it starts from now on, Zenoh's among them)
+    under SCHED_FIFO at ``priority`` (1–99), as a real-time pose path should run; needs root or
+    CAP_SYS_NICE (``setcap cap_sys_nice+ep``, or ``chrt -f``). Returns what happened, for the log;
+    never raises for a refusal (the relay then runs at normal priority)."""
+    import os
+
+    if not 1 <= priority <= 99:
+        raise ValueError(f"real-time priority must be 1..99, got {priority}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, PermissionError, OSError) as e:
+        return f"SCHED_FIFO {priority} refused ({e}); running at normal priority"
+    return f"SCHED_FIFO priority {priority}"
 
 
 class RelayService:
@@ -70,6 +87,8 @@ class RelayService:
         self.source: NatNetSource | None = None
         self.relay: PoseRelay | None = None
         self.reports = 0
+        self._frame_seq = 0
+        self._send_frame: Callable[[bytes], None] = lambda data: None
         self.ready = asyncio.Event()
 
     def _sim_clock(self) -> float:
@@ -82,8 +101,22 @@ class RelayService:
             self._sim_t = max(self._sim_t, body.t_ns * 1e-9)  # type: ignore[union-attr]
 
     def _on_samples(self, samples: list) -> None:
+        """One NatNet frame: each drone's pose out at once (the companions' path), then the
+        frame of every accepted body for the station (one message)."""
         assert self.relay is not None
-        self.relay.process(samples, self.clock(), self.wall_ns())
+        now, wall = self.clock(), self.wall_ns()
+        book, payload = self.relay.process(samples, now, wall)
+        if not samples:
+            return
+        s0 = samples[0]
+        bodies = [c.FrameBody(d, s.pos, s.quat, s.valid) for d, s in book]
+        if payload is not None:
+            bodies.append(c.FrameBody(PAYLOAD_ID_BASE + 1, payload))
+        stamp = self.relay.stamp(s0, now, wall)
+        frame = c.PoseFrame(tuple(bodies), s0.frame & 0xFFFFFFFF)
+        data = c.encode(frame, src=0, seq=self._frame_seq, stamp_ns=stamp)
+        self._frame_seq = (self._frame_seq + 1) & 0xFFFFFFFF
+        self._send_frame(data)
 
     def report(self) -> api.MocapReport:
         """Every body's health now (also advances the time-based health transitions)."""
@@ -123,6 +156,9 @@ class RelayService:
                 axis=cfg.mocap_axis,
                 server=cfg.mocap_server,
                 clock=self.clock,
+            )
+            self._send_frame = self.bus.stream_sender(
+                keys.mocap_frame_key(self.team), reliable=self.lockstep
             )
             await self.source.start(self._on_samples)
             self.ready.set()

@@ -477,11 +477,14 @@ class StationService:
         spec = self.cfg.mocap
         if spec == "none":
             return None
-        if spec in ("bus", "relay"):
+        if spec == "relay":
+            from groundstation.mocap.ingest import RelayFrameSource
+
+            self.bus.subscribe_thread(keys.mocap_health_key(self.team), self._on_relay_report)
+            return RelayFrameSource(self.bus, team=self.team, clock=self.clock)
+        if spec == "bus":
             from groundstation.mocap.ingest import BusPoseSource
 
-            if spec == "relay":
-                self.bus.subscribe_thread(keys.mocap_health_key(self.team), self._on_relay_report)
             return BusPoseSource(self.bus, team=self.team, clock=self.clock)
         kind, _, port = spec.partition(":")
         if kind != "natnet":

@@ -36,10 +36,21 @@ SAMPLES = [
     c.Ack(42, c.CommandCode.ARM, 0),
     c.SimTime(12_345_000_000, 7_000_000_000),
     c.SimTime(5_000_000),
+    c.PoseFrame(
+        (
+            c.FrameBody(1, (1.0, -2.0, 1.8), (0.7071067811865476, 0.0, 0.0, 0.7071067811865476)),
+            c.FrameBody(30, (0.5, 0.25, 0.0)),
+            c.FrameBody(101, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), valid=False),
+        ),
+        123_456,
+    ),
+    c.PoseFrame(()),
 ]
 
 
 def _close(a, b):
+    if hasattr(a, "__slots__") and type(a) is type(b):
+        return all(_close(getattr(a, n), getattr(b, n)) for n in a.__slots__)
     if isinstance(a, tuple):
         return all(_close(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, float):
@@ -167,3 +178,22 @@ def test_keys_build_and_parse():
     for bad in ("gs/t/drone/01/pose", "gs/t/drone/1/nope", "x/t/drone/1/pose", "gs/t/drone/1"):
         with pytest.raises(k.BusKeyError):
             k.parse_drone_key(bad)
+
+
+def test_pose_frame_limits_and_a_valid_body_needs_a_unit_quaternion():
+    many = c.PoseFrame(tuple(c.FrameBody(i, (0.0, 0.0, 0.0)) for i in range(1001)))
+    with pytest.raises(c.FieldError, match="1001 bodies > 1000"):
+        c.encode(many, src=0, seq=0, stamp_ns=0)
+    with pytest.raises(c.NonFiniteError, match="body 4"):
+        c.encode(c.PoseFrame((c.FrameBody(4, (math.nan, 0.0, 0.0)),)), src=0, seq=0, stamp_ns=0)
+    bad_q = c.PoseFrame((c.FrameBody(2, (0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 0.0)),))
+    with pytest.raises(c.FieldError, match="quaternion norm"):
+        c.decode(c.encode(bad_q, src=0, seq=0, stamp_ns=0))
+    one = c.PoseFrame((c.FrameBody(2, (0.0, 0.0, 0.0)),))
+    data = bytearray(c.encode(one, src=0, seq=0, stamp_ns=0))
+    data[c.HEADER_SIZE + 4 : c.HEADER_SIZE + 6] = (1001).to_bytes(2, "little")
+    with pytest.raises(c.FieldError, match="1001 bodies"):
+        c.decode(bytes(data))
+    data[c.HEADER_SIZE + 4 : c.HEADER_SIZE + 6] = (2).to_bytes(2, "little")
+    with pytest.raises(c.SizeError, match="truncated"):
+        c.decode(bytes(data))

@@ -184,6 +184,7 @@ def test_relay_process_feeds_the_companions_and_the_station_and_outlives_it() ->
                 sending = asyncio.create_task(send(150))
                 await asyncio.sleep(1.3)  # while the frames come: the rate is the stream's
                 drones = {d.id: d for d in (await gs.drones()).drones}
+                booked = {i: station.model.registry[i].mocap_pos for i in (1, 2, 3)}
                 await sending
             before = {i: len(v) for i, v in got.items()}
             stop_station.set()
@@ -204,19 +205,21 @@ def test_relay_process_feeds_the_companions_and_the_station_and_outlives_it() ->
             lost = {r.id: r.mocap for r in station2.model.drone_states(station2.clock()).drones}
             stop2.set()
             await asyncio.wait_for(st2, 10)
-            return drones, before, after, lost, relay, got
+            return drones, before, after, lost, relay, got, booked
         finally:
             tx.close()
             member.close()
             stop_station.set()
             stop_relay.set()
 
-    drones, before, after, lost, relay, got = asyncio.run(asyncio.wait_for(main(), 80))
+    drones, before, after, lost, relay, got, booked = asyncio.run(asyncio.wait_for(main(), 80))
     assert before[1] >= 140 and before[3] >= 140 and before[2] >= 139  # the outlier not relayed
     assert all(abs(p.pos[2] - 0.06) < 1e-6 for p in got[2])  # ENU z, the outlier refused
     assert drones[2].mocap.outliers == 1 and drones[1].mocap.outliers == 0, drones
     assert drones[1].mocap.state == "OK" and 80 <= drones[1].mocap.rate_hz <= 120
     assert relay.relay.stats.poses_rejected == 1
+    for i in (1, 2, 3):  # the station's poses: from the relay's frames (one message a frame)
+        assert booked[i] == pytest.approx((i, -0.5, 0.06), abs=1e-6), booked
     assert all(n >= 95 for n in after.values()), f"poses after the station stopped: {after}"
     assert all(m.state == "LOST" and "mocap relay" in m.reason for m in lost.values()), lost
 
@@ -235,3 +238,35 @@ def test_mocap_report_round_trips_as_the_station_reads_it() -> None:
     )
     back = api.MocapReport.model_validate_json(rep.model_dump_json())
     assert back.bodies[0].id == 2 and back.bodies[0].health.rate_hz == 99
+
+
+def test_a_relay_frame_becomes_the_samples_the_station_books() -> None:
+    from groundstation.mocap.ingest import RelayFrameSource
+
+    src = RelayFrameSource(None, team="rf", clock=lambda: 9.0)  # type: ignore[arg-type]
+    frame = c.PoseFrame(
+        (c.FrameBody(2, (1.0, 2.0, 0.5)), c.FrameBody(101, (0.0, 0.0, 0.1), valid=False)), 77
+    )
+    out = src.feed(c.encode(frame, src=0, seq=0, stamp_ns=1_500_000_000))
+    assert [(s.body_id, s.name, s.valid, s.frame) for s in out] == [
+        (2, "drone2", True, 77),
+        (101, "payload1", False, 77),
+    ]
+    assert out[0].pos == (1.0, 2.0, 0.5) and out[0].t_mocap == 1.5 and out[0].t_rx == 9.0
+    assert src.feed(b"garbage") == [] and src.stats.malformed == {"SizeError": 1}
+    assert src.stats.invalid == 1 and src.stats.frames == 1
+
+
+def test_realtime_priority_checks_its_range_and_reports_a_refusal(monkeypatch) -> None:
+    import os
+
+    from groundstation.mocap.relay_service import realtime_priority
+
+    with pytest.raises(ValueError, match=r"1\.\.99"):
+        realtime_priority(0)
+
+    def refuse(pid, policy, param):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    assert "refused" in realtime_priority(10) and "normal priority" in realtime_priority(10)
