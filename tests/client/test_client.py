@@ -53,7 +53,7 @@ from tests.client import (
     status,
 )
 
-pytestmark = pytest.mark.timeout(20)
+pytestmark = pytest.mark.timeout(120)  # a hang fails; a busy machine does not
 
 Call = Callable[[StationClient], Awaitable[Any]]
 

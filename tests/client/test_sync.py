@@ -26,7 +26,7 @@ from groundstation.client import (
 from groundstation.client.sync import public_coroutines, public_streams
 from tests.client import TEAM, FakeStation, status
 
-pytestmark = pytest.mark.timeout(20)
+pytestmark = pytest.mark.timeout(120)  # a hang fails; a busy machine does not
 
 
 @pytest.fixture

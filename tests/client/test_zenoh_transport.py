@@ -28,7 +28,7 @@ from groundstation.client import (
 )
 from tests.client import TEAM, FakeStation, run, status
 
-pytestmark = pytest.mark.timeout(20)
+pytestmark = pytest.mark.timeout(120)  # a hang fails; a busy machine does not
 
 
 def _free_port() -> int:

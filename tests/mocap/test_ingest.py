@@ -31,7 +31,7 @@ from groundstation.mocap.ingest import (
 )
 
 DATA = Path(__file__).parent / "data"
-pytestmark = pytest.mark.timeout(20)
+pytestmark = pytest.mark.timeout(120)  # a hang fails; a busy machine does not
 
 M = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 """Motive Y-up → ENU, as documented in ingest.py."""

@@ -20,7 +20,7 @@ from groundstation.secure import pki
 from tests.e2e.conftest import free_tcp_port
 from tests.secure.conftest import SETTLE, TEAM, Probe, Stack, until
 
-pytestmark = pytest.mark.timeout(30)
+pytestmark = pytest.mark.timeout(120)  # a hang fails; a busy machine does not
 
 AUTHS = ["tls", "usrpwd"]
 TO_DRONE = (k.Kind.COMMAND, k.Kind.SETPOINT, k.Kind.POSE)

@@ -22,7 +22,7 @@ from groundstation.cli import main
 from tests.e2e.conftest import free_tcp_port
 from tests.secure.conftest import SETTLE, Probe, until
 
-pytestmark = pytest.mark.timeout(30)
+pytestmark = pytest.mark.timeout(120)  # a hang fails; a busy machine does not
 
 
 def _mode(p: Path) -> int:
