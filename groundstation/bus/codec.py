@@ -230,6 +230,9 @@ class CommandCode(IntEnum):
     START_CONTROL = 7
     """Start sending SET_ATTITUDE_TARGET from the force controller (GUIDED, airborne)."""
     STOP_CONTROL = 8
+    DESCEND = 9
+    """The team's coordinated descent: lower the payload from here at the companion's descent
+    rate, clear it, land (the companion's own procedure, started now; companion-side)."""
 
 
 @dataclass(frozen=True, slots=True)

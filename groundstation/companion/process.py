@@ -640,6 +640,10 @@ class Companion:
         elif code is c.CommandCode.HOLD:
             with self._lock:
                 self.supervisor.hold(self.clock())
+        elif code is c.CommandCode.DESCEND:
+            with self._lock:
+                ok = self.controlling and self.supervisor.descend(self.clock())
+            result = MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
         self._answer(k, c.Ack(k[1], code, result))
 
     def _repeat(self, rec: _Recorded) -> None:

@@ -196,6 +196,19 @@ class SetpointSupervisor:
     def land(self, now: float) -> None:
         self._go(now, SupervisorState.LAND)
 
+    def descend(self, now: float) -> bool:
+        """The station's coordinated descent: from the current reference's position, lower the
+        payload now (DESCEND, as after ``land_after`` of HOLD). False when there is nothing to
+        descend from (WAITING, no setpoint yet); True, unchanged, if already on its own."""
+        if self.on_its_own:
+            return True
+        if self.state is SupervisorState.TRACKING:
+            self.hold(now)
+        if self.state is not SupervisorState.HOLD or self._hold is None:
+            return False
+        self._begin_descent(now)
+        return True
+
     def cable(self, now: float, pull: Vec3) -> None:
         """The force observer's cable pull on the drone now (D̂ + m g e3, N, world)."""
         self._pull = pull

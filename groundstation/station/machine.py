@@ -46,6 +46,8 @@ class Ev(StrEnum):
     PLAN_LANDING = "plan landing"
     LANDED = "landed"
     FAILED = "sequence failed"
+    FAILSAFE = "team failsafe"
+    """A trigger of the team's safety (a member lost...) whose response lands the team."""
 
 
 AIRBORNE = frozenset({S.TAKING_OFF, S.FLYING, S.PAUSED, S.LANDING})
@@ -77,6 +79,7 @@ _allow([S.PAUSED], Ev.RESUME, S.FLYING)
 _allow([S.FLYING, S.PAUSED], Ev.PLAN_LANDING, S.LANDING)
 _allow([S.ARMED, S.TAKING_OFF, S.FLYING, S.PAUSED], Ev.LAND, S.LANDING)
 _allow([S.LANDING], Ev.LANDED, S.LANDED)
+_allow([S.TAKING_OFF, S.FLYING, S.PAUSED], Ev.FAILSAFE, S.LANDING)
 _allow([S.ARMED, *AIRBORNE], Ev.ABORT, S.ABORTED)
 _allow([S.READY, S.ARMED, *AIRBORNE], Ev.FAILED, S.ABORTED)
 _allow([S.PREFLIGHT, S.READY], Ev.ABORT, S.IDLE)

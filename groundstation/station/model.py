@@ -55,6 +55,9 @@ DECISION_LATE_S = 0.5
 this (a starved worker) is refused rather than applied (the team would jump into the blend)."""
 
 
+RESPONSES = ("descend", "hold", "land", "none")
+"""Team responses a trigger can be given (:class:`StationConfig`)."""
+
 MISSION_SUFFIXES = (".yaml", ".yml", ".json")
 """What ``load_mission`` reads on the station's host (a client cannot make it read any file)."""
 
@@ -135,6 +138,24 @@ class StationConfig:
     """A goto without a duration moves at this fraction of the mission's speed limits."""
     mocap_required: bool = True
     preflight: PreflightConfig = field(default_factory=PreflightConfig)
+    member_stale: float = 1.0
+    """s without telemetry from one drone in flight before the team responds (trigger
+    ``member_lost``)."""
+    member_response: str = "descend"
+    """The response to a lost member (:data:`RESPONSES`): ``descend`` (coordinated descent: every
+    other drone lowers the payload together, clears it and lands, each companion's own
+    procedure started by the station's DESCEND), ``hold`` (pause: every drone holds its slot,
+    plan time frozen), ``land`` (LAND to every drone: each autopilot lands where it is), or
+    ``none``."""
+
+    def __post_init__(self) -> None:
+        if self.member_response not in RESPONSES:
+            raise ValueError(
+                f"member_response must be one of {', '.join(RESPONSES)}, "
+                f"got {self.member_response!r}"
+            )
+        if not self.member_stale > 0:
+            raise ValueError(f"member_stale must be > 0 s, got {self.member_stale}")
 
 
 @dataclass
@@ -252,6 +273,8 @@ class CmdStep:
     p1: float = 0.0
     p2: float = 0.0
     deadline: float | None = None
+    drones: tuple[int, ...] | None = None
+    """To these drones only; None: the whole team."""
 
 
 @dataclass
@@ -327,6 +350,8 @@ class StationModel:
         self.payload_pos: tuple[float, float, float] | None = None
         self.params_diff: Mapping[int, list[str]] | None = None
         self._land_sent = False
+        self._lost_members: set[int] = set()
+        """Drones the team's safety has responded to in this flight."""
         self._disarmed_since: float | None = None
         self._land_seen = False
         if mission is not None:
@@ -448,8 +473,9 @@ class StationModel:
     # --- commands -------------------------------------------------------------------------------
 
     def _send_all(self, step: CmdStep, now: float, tag: str) -> Batch:
-        batch = Batch(step.code, tuple(self.ids))
-        for i in self.ids:
+        to = tuple(self.ids) if step.drones is None else step.drones
+        batch = Batch(step.code, to)
+        for i in to:
             self.tracker.submit(
                 i, c.Command(step.code, step.p1, step.p2), now, step.deadline, tag=tag
             )
@@ -599,6 +625,83 @@ class StationModel:
             now,
         )
 
+    def _descend_all(self, now: float, why: str, drones: tuple[int, ...]) -> None:
+        """The coordinated descent: stop the setpoints and DESCEND to ``drones`` at once (each
+        companion lowers the payload at its descent rate from where it is, feels the cable go
+        slack, moves clear of the payload and lands; they start together, so the formation is
+        kept), then wait for each of them to disarm (the others' state is unknown: said so). A
+        DESCEND refused or never acked falls back to LAND for every drone."""
+        self.streaming = False
+        self._land_sent = True
+        silent = [i for i in self.ids if i not in drones]
+
+        def landed(now: float) -> bool:
+            return all(not self.registry.armed(i) for i in drones)
+
+        def done(now: float) -> None:
+            if silent:
+                self.emit(
+                    3,
+                    "failsafe",
+                    f"drone {', '.join(map(str, silent))}: no telemetry; landed or not is unknown "
+                    "(its flight controller's own failsafe should have landed it)",
+                    now,
+                )
+            if self.machine.state is TeamState.LANDING:
+                why = "every drone disarmed" if not silent else "every drone heard from disarmed"
+                self._fire(Ev.LANDED, now, why)
+
+        def failed(reason: str, now: float) -> None:
+            self.emit(1, "failsafe", f"coordinated descent failed ({reason}): LAND to all", now)
+            self._land_all(now, why)
+
+        self._run(
+            Sequence(
+                "descend",
+                [
+                    CmdStep(c.CommandCode.DESCEND, deadline=5.0, drones=drones),
+                    WaitStep("every drone to disarm", landed, 3 * self.cfg.land_timeout),
+                ],
+                done,
+                failed,
+            ),
+            now,
+        )
+
+    def _member_safety(self, now: float) -> None:
+        """Trigger ``member_lost``: a drone's telemetry silent for ``member_stale`` in flight →
+        the configured response for the team (once per drone and flight)."""
+        state = self.machine.state
+        if state not in (TeamState.TAKING_OFF, TeamState.FLYING, TeamState.PAUSED):
+            return
+        if state is TeamState.TAKING_OFF and self.seq is not None:
+            return  # the take-off sequence answers for its own commands (ack deadlines)
+        if self.cfg.member_response == "none":
+            return
+        lost = []
+        for i in self.ids:
+            age = self.registry[i].age(now)
+            if i not in self._lost_members and (age is None or age > self.cfg.member_stale):
+                lost.append(i)
+        if not lost:
+            return
+        self._lost_members.update(lost)
+        names = ", ".join(map(str, lost))
+        cause = f"member_lost: no telemetry from drone {names} for > {self.cfg.member_stale:g} s"
+        resp = self.cfg.member_response
+        self.emit(2, "failsafe", f"{cause} → {resp}", now)
+        if resp == "hold":
+            if state is not TeamState.PAUSED and self.live is not None:
+                self.live.clock.set_rate(self.mission_time(now), 0.0, self.cfg.ramp)
+                self._fire(Ev.PAUSE, now, cause)
+            return
+        self._fire(Ev.FAILSAFE, now, cause)
+        if resp == "land":
+            self._land_all(now, f"after {cause}")
+        else:
+            alive = tuple(i for i in self.ids if i not in self._lost_members)
+            self._descend_all(now, f"after {cause}", alive)
+
     def _on_armed(self, then: Callable[[float], None] | None = None) -> Callable[[float], None]:
         def done(now: float) -> None:
             self._fire(Ev.ARMED, now, "every drone armed in GUIDED")
@@ -608,6 +711,7 @@ class StationModel:
         return done
 
     def _start_takeoff(self, now: float) -> None:
+        self._lost_members.clear()
         self._fire(Ev.TAKEOFF, now, "take-off: flight controllers to the handover height")
         self._run(
             Sequence("takeoff", self._takeoff_steps(), lambda now: None, self._fail("take-off")),
@@ -1190,6 +1294,7 @@ class StationModel:
             )
             if new == "lost" and self.machine.state is TeamState.READY:
                 self._fire(Ev.NOT_READY, now, f"drone {drone} link lost")
+        self._member_safety(now)
         self._advance(now)
         for at, did in list(self._scheduled):
             if self.mission_time(now) >= at:

@@ -27,6 +27,10 @@ class Outcome:
     touchdown_speed: float
     """m/s, the payload's largest downward speed in the 0.2 s before it reached the floor."""
     min_separation: float
+    closest: str
+    """Which pair came closest, when (s after the fault) and at what heights."""
+    min_separation_airborne: float
+    """The same while both drones of a pair were above 0.15 m."""
     max_tension: float
     planned_tension: float
     """The largest tension before the fault (the plan's own flight)."""
@@ -38,7 +42,9 @@ class Outcome:
     def summary(self) -> str:
         return (
             f"payload touchdown {self.touchdown_speed:.2f} m/s, min separation "
-            f"{self.min_separation:.2f} m, max tension {self.max_tension:.2f} N (planned max "
+            f"{self.min_separation:.2f} m ({self.closest}; both airborne "
+            f"{self.min_separation_airborne:.2f} m), max tension {self.max_tension:.2f} N "
+            "(planned max "
             f"{self.planned_tension:.2f} N), down after {self.duration:.1f} s, final z "
             f"{self.final_z}, thrust {self.final_thrust}"
         )
@@ -57,15 +63,26 @@ def _outcome(rec: Recorder, t_fault: float) -> Outcome:
     down = np.flatnonzero(after & (pay[:, 2] <= z_floor + 0.01))
     t_touch = t[down[0]] if down.size else t[-1]
     before_touch = after & (t >= t_touch - 0.2) & (t <= t_touch)
-    seps = [
-        np.linalg.norm(pos[:, a] - pos[:, b], axis=1)
-        for a in range(len(IDS))
-        for b in range(a + 1, len(IDS))
-    ]
+    pairs = [(a, b) for a in range(len(IDS)) for b in range(a + 1, len(IDS))]
+    seps = [np.linalg.norm(pos[:, a] - pos[:, b], axis=1) for a, b in pairs]
+    k = int(np.argmin([s.min() for s in seps]))
+    j = int(np.argmin(seps[k]))
+    a, b = pairs[k]
+    closest = (
+        f"drones {IDS[a]} and {IDS[b]} at {t[j] - t_fault:+.1f} s, z {pos[j, a, 2]:.2f} and "
+        f"{pos[j, b, 2]:.2f} m"
+    )
     off = np.flatnonzero(after & (thrust.max(axis=1) == 0.0))
     return Outcome(
         touchdown_speed=float(-pay_v[before_touch, 2].min()) if before_touch.any() else np.nan,
         min_separation=float(np.min(seps)),
+        closest=closest,
+        min_separation_airborne=float(
+            min(
+                (sep[(pos[:, a, 2] > 0.15) & (pos[:, b, 2] > 0.15)].min(initial=np.inf))
+                for sep, (a, b) in zip(seps, pairs, strict=True)
+            )
+        ),
         max_tension=float(ten[after].max()),
         planned_tension=float(ten[~after].max()),
         final_z={i: round(float(pos[-1, k, 2]), 3) for k, i in enumerate(IDS)},
@@ -96,7 +113,9 @@ async def _wait_down(rec: Recorder, timeout: float) -> None:
     raise TimeoutError("the team did not come down")
 
 
-def _kill_station_mid_flight(procs, ports, team: str, relay: bool) -> Outcome:
+def _kill_mid_flight(procs, ports, team: str, victim: str, relay: bool = True) -> Outcome:
+    """Fly exp1 in lockstep, SIGKILL the process ``victim`` in the middle of the first pass, and
+    measure until every drone is down with its motors off."""
     stack = start_stack(procs, ports, MISSION, team, lockstep=True, sitl_extra=FAST, relay=relay)
     rec = Recorder()
 
@@ -109,7 +128,7 @@ def _kill_station_mid_flight(procs, ports, team: str, relay: bool) -> Outcome:
             await gs.start()
             await gs.wait_until(lambda s: s.plan_time > 9.0, 120, what="the first pass")
         t_fault = rec.frames[-1].t_sim
-        next(p for p in procs.procs if p.name == "station").kill()
+        next(p for p in procs.procs if p.name == victim).kill()
         await _wait_down(rec, 120)
         return t_fault
 
@@ -127,7 +146,7 @@ def test_station_killed_mid_flight_the_companions_lower_the_payload_and_land(pro
     its own relay process (``groundstation sim``'s layout): every companion holds, then lowers
     the payload at 0.3 m/s on its own (they lost the station together, so they descend
     together), moves clear of it, and lands."""
-    _check(_kill_station_mid_flight(procs, ports, "sk", relay=True))
+    _check(_kill_mid_flight(procs, ports, "sk", "station"))
 
 
 def test_station_killed_while_it_relays_the_mocap_is_a_navigation_loss(procs, ports):
@@ -137,6 +156,21 @@ def test_station_killed_while_it_relays_the_mocap_is_a_navigation_loss(procs, po
     failsafe lands on its own. Not acceptable: the payload lands at ~1 m/s and drones come within
     centimetres (FAULTS.md); this test holds the team to landing with motors off and documents
     why the relay is a process of its own."""
-    o = _kill_station_mid_flight(procs, ports, "sn", relay=False)
+    o = _kill_mid_flight(procs, ports, "sn", "station", relay=False)
     assert all(z < 0.15 for z in o.final_z.values()), o.summary()
     assert all(f == 0.0 for f in o.final_thrust.values()), o.summary()
+
+
+def test_one_companion_killed_the_station_brings_the_others_down_with_the_payload(procs, ports):
+    """SIGKILL of drone 3's companion mid-pass: its flight controller gets no more attitude
+    targets (its own failsafe takes over), the station hears nothing from drone 3 for 1 s
+    (``member_lost``) and sends DESCEND to drones 1 and 2, whose companions lower the payload,
+    clear it and land (the coordinated descent)."""
+    o = _kill_mid_flight(procs, ports, "ck", "companion3")
+    assert all(z < 0.15 for z in o.final_z.values()), o.summary()
+    assert all(f == 0.0 for f in o.final_thrust.values()), o.summary()
+    # Not met yet (FAULTS.md, two runs): the dead companion was also its drone's vision relay
+    # (mocap → companion → VISION_POSITION_ESTIMATE), so drone 3's flight controller goes down on
+    # its EKF failsafe at its own rate and without position, faster than the others' 0.3 m/s
+    # descent: touchdown 0.35-0.50 m/s, separation 0.48-0.70 m, a 24 N cable jerk in one run.
+    # The others must follow the falling member (from its mocap), not descend at their own rate.

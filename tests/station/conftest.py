@@ -54,9 +54,12 @@ class Rig:
         return self.model.request(verb, req or api.request_model(verb)(), self.now)
 
 
-def make_rig(mission: Mission, loss: float = 0.0, seed: int = 0, **team_kw) -> Rig:
+def make_rig(
+    mission: Mission, loss: float = 0.0, seed: int = 0, station: dict | None = None, **team_kw
+) -> Rig:
     rec = Recorder()
-    model = StationModel(StationConfig(team="t"), rec, T0, mission, epoch=7, wall=lambda: 0.0)
+    cfg = StationConfig(team="t", **(station or {}))
+    model = StationModel(cfg, rec, T0, mission, epoch=7, wall=lambda: 0.0)
     ref0 = mission.plan.sample(0.0)
     starts = {i: ref0.pos[k] for k, i in enumerate(mission.model.ids)}
     team = FakeTeam(starts, rec, loss=loss, seed=seed, **team_kw)

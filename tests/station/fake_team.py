@@ -28,6 +28,8 @@ class Drone:
     controlling: bool = False
     target_z: float | None = None
     landing: bool = False
+    descending: bool = False
+    """Lowering the payload on the companion's own procedure (DESCEND)."""
     acks: dict[int, c.Ack] = field(default_factory=dict)
     """seq → ack: a repeated sequence number is answered with the same ack (idempotent)."""
     acted: int = 0
@@ -94,6 +96,10 @@ class FakeTeam:
             d.controlling = True
         elif cmd.code is c.CommandCode.LAND:
             d.mode, d.controlling, d.landing = MODE_LAND, False, True
+        elif cmd.code is c.CommandCode.DESCEND:  # the companion's own lowering, then LAND
+            result = 0 if d.controlling else 2
+            d.descending = d.controlling
+            d.controlling, d.landing = False, d.controlling
         d.acted += 1
         ack = c.Ack(seq, cmd.code, result)
         d.acks[seq] = ack
