@@ -17,6 +17,7 @@ file. Unknown fields are refused with their path (``extra="forbid"``)::
       payload: payload1                          # rigid body of the payload, or null
     handover: 0.5                                # m, flight controllers' own take-off height
     preflight: {start_tolerance: 0.3, battery_min_pct: 30}
+    safety: {member_stale: 1.0, member_response: descend}   # descend | hold | land | none
 """
 
 from __future__ import annotations
@@ -90,12 +91,18 @@ class PreflightSpec(_M):
     mocap_required: bool = True
 
 
+class SafetySpec(_M):
+    member_stale: Pos = StationConfig.member_stale
+    member_response: Literal["descend", "hold", "land", "none"] = "descend"
+
+
 class StationFile(_M):
     team: str = "team1"
     bus: BusSpec = Field(default_factory=BusSpec)
     mocap: MocapSpec = Field(default_factory=MocapSpec)
     handover: Pos = 0.5
     preflight: PreflightSpec = Field(default_factory=PreflightSpec)
+    safety: SafetySpec = Field(default_factory=SafetySpec)
     lockstep: bool = False
     """Simulation only: the clock from the lockstep SITL (``groundstation sitl --lockstep``)."""
 
@@ -115,6 +122,8 @@ class StationFile(_M):
                 handover=self.handover,
                 mocap_required=required,
                 preflight=PreflightConfig(**pf),
+                member_stale=self.safety.member_stale,
+                member_response=self.safety.member_response,
             ),
             bus=BusConfig(listen=listen, connect=b.connect, config_file=b.config_file),
             mocap=m.source,

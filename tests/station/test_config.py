@@ -88,3 +88,12 @@ def test_mocap_source_relay_is_accepted_and_a_typo_is_named() -> None:
     assert load_config(None, {"mocap": {"source": "relay"}}).service_config().mocap == "relay"
     with pytest.raises(ConfigError, match="natnet\\[:PORT\\], relay, bus or none"):
         load_config(None, {"mocap": {"source": "relais"}})
+
+
+def test_the_team_safety_response_comes_from_the_file_and_a_bad_one_is_named() -> None:
+    st = load_config(None, {"safety": {"member_response": "hold"}}).service_config().station
+    assert st.member_response == "hold" and st.member_stale == 1.0
+    with pytest.raises(ConfigError, match=r"safety\.member_response"):
+        load_config(None, {"safety": {"member_response": "panic"}})
+    with pytest.raises(ConfigError, match=r"safety\.member_stale"):
+        load_config(None, {"safety": {"member_stale": -1}})
