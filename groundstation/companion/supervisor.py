@@ -29,12 +29,15 @@ descends together, at one rate, keeping its formation: the payload reaches the f
 slowly. (The station's coordinated descent, when it is alive, is the better answer.)
 
 Out-of-order setpoints are dropped before they get here (bus.filter); :meth:`offer` also refuses a
-setpoint whose mission time ``t`` is older than the last one, so the drone never jumps back, and,
-given :class:`Limits`, one outside the mission's geofence or faster than its speed limit (each
-counted by reason). Mission time is the station's: when the station restarts (the bus filter sees
-its sequence begin again with newer stamps) the shell calls :meth:`new_epoch`, which forgets the
-last mission time, so the new station's clock (starting again near 0) is accepted; the reference
-itself is kept.
+setpoint whose mission time ``t`` is older than the last one, so the drone never jumps back, one
+whose ``t`` runs ahead of the last one by more than the time since plus ``max_time_lead`` (2 s: a
+forged far-future setpoint would otherwise lock every real one out as "older"), and, given
+:class:`Limits`, one outside the mission's geofence or faster than its speed limit (each counted by
+reason). The first setpoint after a control start or a new epoch has nothing to be checked against;
+the bus's access control is what keeps forgers off it. Mission time is the station's: when the
+station restarts (the bus filter sees its sequence begin again with newer stamps) the shell calls
+:meth:`new_epoch`, which forgets the last mission time, so the new station's clock (starting again
+near 0) is accepted; the reference itself is kept.
 """
 
 from __future__ import annotations
@@ -98,8 +101,10 @@ class SetpointSupervisor:
         clear_speed: float = 0.3,
         clear_height: float = 0.6,
         cable_length: float = 1.2,
+        max_time_lead: float = 2.0,
     ) -> None:
         self.stale_after = stale_after
+        self.max_time_lead = max_time_lead
         self.land_after = land_after
         self.extrapolate_max = extrapolate_max
         self.wait_after = wait_after
@@ -172,6 +177,12 @@ class SetpointSupervisor:
             return False
         if self._t_last is not None and sp.t < self._t_last:
             self.refused["older"] += 1
+            return False
+        if (
+            self._t_last is not None
+            and sp.t > self._t_last + (now - self._t_rx) + self.max_time_lead
+        ):
+            self.refused["time_ahead"] += 1  # a mission clock running ahead of time: forged
             return False
         if self.limits is not None and (why := self.limits.violation(sp)) is not None:
             self.refused[why] += 1

@@ -230,20 +230,21 @@ def test_old_exact_copy_is_answered_but_not_run(bench):
     assert comp.cmd_filter.stats.dropped["stale"] == 0
 
 
-def test_far_future_setpoint_does_not_lock_out_a_restarted_station():
+def test_far_future_setpoint_does_not_lock_out_the_station_or_a_restarted_one():
     comp = Companion(CompanionConfig(drone_id=1, team="t"))
     key = k.setpoint_key("t", 1)
     a = c.Stamper(0)
     comp._on_setpoint(key, a.encode(c.Setpoint((0.0, 0.0, 1.0), t=1.0)))
-    comp._on_setpoint(key, a.encode(c.Setpoint((0.0, 0.0, 1.0), t=1e6)))  # a bad clock
-    for i in range(3):  # the same station: refused, it would jump back in mission time
-        comp._on_setpoint(key, a.encode(c.Setpoint((1.0, 0.0, 1.0), t=2.0 + i)))
+    comp._on_setpoint(key, a.encode(c.Setpoint((9.0, 9.0, 9.0), t=1e6)))  # a bad or forged clock
+    for i in range(3):  # the same station goes on: its setpoints are taken, none is "older"
+        comp._on_setpoint(key, a.encode(c.Setpoint((1.0, 0.0, 1.0), t=1.02 + 0.02 * i)))
     sup = comp.supervisor
-    assert sup.refused_older == 3 and sup.reference(time.monotonic()).pos[0] == 0.0
+    assert sup.refused == {"time_ahead": 1} and sup.refused_older == 0
+    assert sup.reference(time.monotonic()).pos[0] == 1.0
     b = c.Stamper(0)  # the station restarted: seq from 0, newer stamps, mission time near 0
     for i in range(3):
         comp._on_setpoint(key, b.encode(c.Setpoint((2.0, float(i), 1.0), t=0.02 * i)))
-    assert comp.sp_filter.stats.restarts == 1 and sup.epochs == 1 and sup.refused_older == 3
+    assert comp.sp_filter.stats.restarts == 1 and sup.epochs == 1 and sup.refused_older == 0
     ref = sup.reference(time.monotonic())
     assert sup.state is c.SupervisorState.TRACKING and ref.pos[:2] == (2.0, 2.0)
 
@@ -334,13 +335,15 @@ async def _retry_scenario() -> dict[str, Any]:
         await timed("disarm", CMD.DISARM)
         out["copies"], out["counters"] = list(fc.copies), comp.counters
         out["cmd_drops"] = dict(comp.cmd_filter.stats.dropped)
-        # setpoints: one far-future mission time, then the station restarts
+        # setpoints: one far-future mission time (refused: no lock-out), then the station
+        # restarts
         old = c.Stamper(0)
-        for t in (0.0, 0.02, 1e6, 0.06, 0.08):  # reliably: the lock-out must be set
+        for t in (0.0, 0.02, 1e6, 0.06, 0.08):  # reliably: every one must arrive
             sp = old.encode(c.Setpoint((0.0, 0.0, 1.8), t=t))
             h.bus.publish(k.setpoint_key("team1", 1), sp, reliable=True)
             await asyncio.sleep(0.02)
-        assert await h.wait_for(lambda: comp.supervisor.refused_older == 2, 1.0)
+        assert await h.wait_for(lambda: comp.supervisor.refused["time_ahead"] == 1, 1.0)
+        assert comp.supervisor.refused_older == 0
         new = FlightHarness(hub, "team1", [1])  # the restarted station: seqs from 0 again
         ok = False
         for i in range(100):

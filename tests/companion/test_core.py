@@ -220,3 +220,17 @@ def test_supervisor_new_epoch_forgets_mission_time():
     assert s.reference(0.05).pos[0] == pytest.approx(2.0) and s.refused_older == 2
     s.reset()
     assert s.epochs == 1
+
+
+def test_supervisor_refuses_a_mission_time_running_ahead_of_the_clock():
+    """The lockout attack: one forged setpoint with mission time 3e38 would make every real one
+    "older" (and fly the forged target). It is refused as ``time_ahead``; a real station's clock,
+    even after a gap in its stream, is not."""
+    s = SetpointSupervisor()
+    assert s.offer(Setpoint((1.0, 0.0, 1.0), t=10.0), 0.0)
+    assert not s.offer(Setpoint((9.0, 9.0, 9.0), t=3e38), 0.02)
+    assert not s.offer(Setpoint((9.0, 9.0, 9.0), t=12.5), 0.04)  # 2.46 s ahead of 0.04 s
+    assert s.offer(Setpoint((1.1, 0.0, 1.0), t=10.06), 0.06)  # the real stream goes on
+    assert s.refused == {"time_ahead": 2} and s.refused_older == 0
+    assert s.offer(Setpoint((1.2, 0.0, 1.0), t=40.0), 30.0)  # 30 s without setpoints, then more
+    assert s.reference(30.0).pos[0] == pytest.approx(1.2)
