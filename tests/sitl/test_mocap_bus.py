@@ -50,11 +50,11 @@ def test_mocap_poses_on_the_bus_at_mocap_rate_and_within_noise():
         time.sleep(0.2)
         with lock:
             got.clear()
-        t0 = time.monotonic()
+        t0, s0 = time.monotonic(), sitl.call(lambda: sim.t)
         time.sleep(2.0)
         with lock:
             window = {k: list(v) for k, v in got.items()}
-        dt = time.monotonic() - t0
+        dt, dt_sim = time.monotonic() - t0, sitl.call(lambda: sim.t) - s0
         true_pos = np.asarray(sitl.call(lambda: sim.model.pos()))
         sitl.call(lambda: sim.model.mocap_dropout.__setitem__(1, True))
         time.sleep(0.5)
@@ -72,10 +72,13 @@ def test_mocap_poses_on_the_bus_at_mocap_rate_and_within_noise():
 
     rate_hz = sim.model.sensors.mocap.config.rate_hz
     latency = sim.model.sensors.mocap.config.latency
+    # the mocap's rate in the simulation's time (a SITL starved of CPU runs slower than the wall
+    # clock, and says so in its overrun count; at 4 busy processes on 2 cores it ran at 0.77x)
+    assert dt_sim > 0.4 * dt, (dt_sim, dt)
     for i in (1, 2, 3):
         rx = window.get(keys.pose_key("t1", i), [])
-        rate = len(rx) / dt
-        assert 0.85 * rate_hz < rate < 1.1 * rate_hz, (i, rate)
+        rate = len(rx) / dt_sim
+        assert 0.85 * rate_hz < rate < 1.1 * rate_hz, (i, rate, dt_sim, dt)
         seqs = [h.seq for _, h, _ in rx]
         assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
         assert all(h.src == i for _, h, _ in rx)
@@ -89,7 +92,7 @@ def test_mocap_poses_on_the_bus_at_mocap_rate_and_within_noise():
         age = np.array([(t_rx - h.stamp_ns) * 1e-9 for t_rx, h, _ in rx])
         assert latency - 0.002 < np.median(age) < latency + 0.03, np.median(age)
     pay = window.get(keys.payload_pose_key("t1", 1), [])
-    assert len(pay) / dt > 0.85 * rate_hz
+    assert len(pay) / dt_sim > 0.85 * rate_hz
     assert truth and len(truth[-1].rows) == 3
     row = truth[-1].rows[0]
     assert np.allclose(row.pos, true_pos[0], atol=1e-3)
@@ -97,4 +100,4 @@ def test_mocap_poses_on_the_bus_at_mocap_rate_and_within_noise():
     assert np.isfinite(row.dforce).all()
     # mocap loses drone 2: its poses stop, the others continue
     assert after.get(keys.pose_key("t1", 2), 0) == 0
-    assert after.get(keys.pose_key("t1", 1), 0) > 0.8 * rate_hz
+    assert after.get(keys.pose_key("t1", 1), 0) > 0.3 * rate_hz  # the others go on (wall clock)
