@@ -55,6 +55,9 @@ DECISION_LATE_S = 0.5
 this (a starved worker) is refused rather than applied (the team would jump into the blend)."""
 
 
+PAYLOAD_ESTIMATE_PERIOD = 0.05
+"""s a payload estimate from the observers is reused for (the companions' telemetry period)."""
+
 RESPONSES = ("descend", "hold", "land", "none")
 """Team responses a trigger can be given (:class:`StationConfig`)."""
 
@@ -350,6 +353,7 @@ class StationModel:
         self.payload_pos: tuple[float, float, float] | None = None
         self.params_diff: Mapping[int, list[str]] | None = None
         self._land_sent = False
+        self._payload_cache: tuple[float, api.PayloadEstimate | None] | None = None
         self._lost_members: set[int] = set()
         """Drones the team's safety has responded to in this flight."""
         self._disarmed_since: float | None = None
@@ -408,6 +412,7 @@ class StationModel:
         self.registry = Registry(list(m.model.ids), self.cfg.preflight.ext_nav_tolerance)
         self.live = LiveReference(m.plan)
         self._team_params = m.model.team_params()
+        self._payload_cache = None
         self._planning = None
         self.planner = None
         self.preflight_report = None
@@ -1354,7 +1359,18 @@ class StationModel:
 
     def payload_estimate(self, now: float) -> api.PayloadEstimate | None:
         """The payload from the force observers (D̂, drone positions, cable lengths), or None
-        before telemetry. The mocap's drone position is used where fresh, else the FC's."""
+        before telemetry. The mocap's drone position is used where fresh, else the FC's.
+        Computed at most once every :data:`PAYLOAD_ESTIMATE_PERIOD` (the telemetry's period):
+        the least squares cost ~2.5 ms for 30 drones, and ``drones()`` callers ask far more
+        often than the observers change."""
+        cached = self._payload_cache
+        if cached is not None and 0.0 <= now - cached[0] < PAYLOAD_ESTIMATE_PERIOD:
+            return cached[1]
+        est = self._payload_estimate()
+        self._payload_cache = (now, est)
+        return est
+
+    def _payload_estimate(self) -> api.PayloadEstimate | None:
         from groundstation.core.payload_estimate import estimate_payload
 
         if self.mission is None:

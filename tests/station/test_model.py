@@ -204,6 +204,13 @@ def test_payload_estimate_from_the_observers(rig) -> None:
     np.testing.assert_allclose(est.pos, eq.pos, atol=1e-4)  # float32 on the bus
     np.testing.assert_allclose([est.tensions[i] for i in ids], eq.tensions, rtol=1e-3)
     assert est.payload_mass == pytest.approx(float(team.payload_mass[0]), rel=1e-3)
+    # computed at most once a telemetry period: the same estimate within 50 ms, a new one after
+    rig.team.d_hat.clear()  # the observers change (back to hover-only D̂)
+    rig.run(0.02)
+    assert rig.model.payload_estimate(rig.now) is rig.model.payload_estimate(rig.now + 0.01)
+    rig.run(0.06)
+    again = rig.model.payload_estimate(rig.now)
+    assert again is not est and again.pos != est.pos
 
 
 def test_a_drone_that_never_disarms_is_landed_again_and_named(mission) -> None:
