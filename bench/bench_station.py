@@ -1217,10 +1217,13 @@ def _report(big: dict, small: dict | None, meta: dict, args: argparse.Namespace)
             f"{n * args.rate:.0f}/s",
         )
     )
-    lat = stn["pose_latency"]
+    relay = big.get("relay")
+    if relay is not None:  # the relay process carries the pose path
+        rows.append(("relay process CPU, % of one core", f"{100 * cpu['relay']:.1f} %", ""))
+    lat = stn["pose_latency"] if relay is None else relay["pose_latency"]
     rows.append(
         (
-            "pose in→out inside station p50/p99/max ms",
+            f"pose in→out inside {'station' if relay is None else 'relay'} p50/p99/max ms",
             f"{_ms(lat, 50)} / {_ms(lat, 99)} / {_ms(lat, 100)}",
             "p99 < 1 ms",
         )
