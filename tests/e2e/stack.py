@@ -169,18 +169,20 @@ class Recorder:
             out[i] = np.linalg.norm(pos - ref, axis=1)
         return out
 
-    def observer_error(self, settle: float = 5.0) -> dict[int, np.ndarray]:
-        """Lockstep: drone → |D̂ − D_lp| (N) from ``settle`` s after the first setpoint to the
-        last, D̂ as the station's drones stream shows it (10 Hz, from 20 Hz telemetry: up to
-        ~0.15 s old), D_lp the true disturbance low-passed at the observer's bandwidth. A frozen
-        observer at −m g e3 would score the cable pull (~1 N here)."""
+    def observer_error(self, settle: float = 5.0, before_end: float = 2.0) -> dict[int, np.ndarray]:
+        """Lockstep: drone → |D̂ − D_lp| (N) from ``settle`` s after the first setpoint to
+        ``before_end`` s before the last, D̂ as the station's drones stream shows it (10 Hz, from
+        20 Hz telemetry: up to ~0.15 s old), D_lp the true disturbance low-passed at the
+        observer's bandwidth. A frozen observer at −m g e3 would score the cable pull (~1 N
+        here). The last seconds hold the payload's set-down, where the cable goes slack faster
+        than a sample that old can show (0.3–0.5 N in the last two samples of a loaded run)."""
         out = {}
         tr_t = np.array([t for t, _ in self.truth], dtype=float)
         for i in IDS:
             sp_t = [t for t, _ in self.setpoints[i]]
             ob = self.observer[i]
             ob_t = np.array([t for t, _ in ob], dtype=float)
-            sel = (ob_t >= sp_t[0] + settle * 1e9) & (ob_t <= sp_t[-1])
+            sel = (ob_t >= sp_t[0] + settle * 1e9) & (ob_t <= sp_t[-1] - before_end * 1e9)
             d = np.array([row[i] for row in self.truth_d])
             ref = np.stack([np.interp(ob_t[sel], tr_t, d[:, k]) for k in range(3)], axis=1)
             out[i] = np.linalg.norm(np.array([f for _, f in ob])[sel] - ref, axis=1)
