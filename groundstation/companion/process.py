@@ -734,6 +734,9 @@ class Companion:
         if not self.controlling:
             return
         self.controlling = False
+        with self._lock:  # nothing left to supervise (its own landing keeps its LAND retries)
+            if self.supervisor.state is not c.SupervisorState.LAND:
+                self.supervisor.reset()
         self.event(c.EventCode.STATUSTEXT, f"control stopped: {why}", 4)
         st = self.state
         # lockstep: always, so the flight controller leaves the attitude stream at once (the SITL

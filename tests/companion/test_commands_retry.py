@@ -387,3 +387,20 @@ def test_retries_through_zenoh_and_a_lossy_flight_controller():
     assert out["cmd_drops"] == {}, out["cmd_drops"]  # no retry was taken for a replay
     ok, epochs, restarts = out["epoch"]
     assert ok and epochs == 1 and restarts == 1
+
+
+def test_after_control_stops_the_supervisor_does_not_time_out_into_its_own_landing():
+    """Seen after every normal landing (station LAND): the supervisor kept its stale-setpoint
+    timers and, 5.5 s later, reported HOLD, DESCEND and "landing on its own" at error severity."""
+    comp = Companion(CompanionConfig(drone_id=1, team="t"))
+    sup = comp.supervisor
+    now = time.monotonic()
+    sup.start(now)
+    assert sup.offer(c.Setpoint((0.0, 0.0, 1.0), t=1.0), now)
+    comp.controlling = True
+    comp._stop_control("land commanded", send_hold=False)
+    assert sup.update(now + 30.0) is c.SupervisorState.WAITING
+    sup._go(now, c.SupervisorState.LAND)  # its own landing is kept (the LAND retries need it)
+    comp.controlling = True
+    comp._stop_control("landing", send_hold=False)
+    assert sup.state is c.SupervisorState.LAND
