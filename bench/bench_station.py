@@ -181,6 +181,19 @@ def _free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
+def _time_frames(svc, frame_times: deque[tuple[float, float]]) -> None:
+    """Wrap ``svc._on_samples`` (the station's or the relay's pose path): each frame's (wall,
+    CPU) s appended to ``frame_times``."""
+    inner = svc._on_samples
+
+    def timed(samples) -> None:
+        w, c = time.perf_counter(), time.thread_time()
+        inner(samples)
+        frame_times.append((time.perf_counter() - w, time.thread_time() - c))
+
+    svc._on_samples = timed
+
+
 def _serve_pipe(conn, loop: asyncio.AbstractEventLoop, handle, stop: asyncio.Event) -> None:
     """A thread: every (cmd, arg) from the parent runs ``handle`` on the loop; "stop" ends it."""
 
@@ -302,14 +315,7 @@ def _station_child(
     frame_times: deque[tuple[float, float]] = deque(maxlen=100_000)
     """(wall, CPU) s of the mocap thread's work on each frame (relay and hand-over to the loop):
     wall far above CPU is time spent waiting for the GIL or a core."""
-    relay = svc._on_samples
-
-    def timed_relay(samples) -> None:
-        w, c = time.perf_counter(), time.thread_time()
-        relay(samples)
-        frame_times.append((time.perf_counter() - w, time.thread_time() - c))
-
-    svc._on_samples = timed_relay
+    _time_frames(svc, frame_times)
 
     def counters() -> dict[str, int]:
         st, src = svc.stats, svc._mocap_source.stats
@@ -451,14 +457,7 @@ def _relay_child(natnet_port: int, relay_port: int, bus_port: int, rate: float, 
         print(f"[relay] {realtime_priority(rt)}", flush=True)
     svc = RelayService(cfg, range(1, n + 1), bus)
     frame_times: deque[tuple[float, float]] = deque(maxlen=100_000)
-    inner = svc._on_samples
-
-    def timed(samples) -> None:
-        w, c = time.perf_counter(), time.thread_time()
-        inner(samples)
-        frame_times.append((time.perf_counter() - w, time.thread_time() - c))
-
-    svc._on_samples = timed
+    _time_frames(svc, frame_times)
 
     def handle(cmd: str, arg):
         st = svc.relay.stats
