@@ -128,7 +128,11 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError):
                 loop.add_signal_handler(sig, stop.set)
-        await Companion(cfg).run(stop)
+        companion = Companion(cfg)
+        try:
+            await companion.run(stop)
+        finally:
+            print(companion.summary(), flush=True)
 
     asyncio.run(main())
     return 0

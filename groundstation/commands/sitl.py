@@ -308,6 +308,12 @@ def run(args: argparse.Namespace) -> int:
                 f"max {1e3 * b.wait_max:.1f} ms), faults {dict(b.faults) or 'none'}",
                 flush=True,
             )
+        if streamer is not None:
+            s = streamer.stats
+            print(
+                f"NatNet: {s.frames} frames sent, {s.send_errors} not sent, {s.errors} errors",
+                flush=True,
+            )
         from groundstation.secure.signing import REASONS
 
         for i, v in enumerate(runner.signing):

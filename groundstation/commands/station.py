@@ -212,8 +212,9 @@ def run(args: argparse.Namespace) -> int:
         await asyncio.wait(
             {task, asyncio.create_task(svc.ready.wait())}, return_when=asyncio.FIRST_COMPLETED
         )
-        if task.done():
+        if task.done():  # failed, or stopped before it was ready (Ctrl-C while it waited)
             task.result()
+            return 0
         where = ", ".join([*cfg.bus.listen, *cfg.bus.connect]) or str(cfg.bus.config_file)
         mission = svc.model.mission
         print(

@@ -108,6 +108,7 @@ from groundstation.companion.supervisor import Limits, SetpointSupervisor
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.frames import GRAVITY, enu_to_ned, euler_enu_to_ned, quat_to_euler
 from groundstation.core.vehicle import DroneParams
+from groundstation.udp import roomy_receive_buffer
 
 log = logging.getLogger("groundstation.companion")
 
@@ -986,12 +987,30 @@ class Companion:
             4,
         )
 
+    def summary(self) -> str:
+        """One line of closing figures: what came in, what was refused and why, what went out."""
+        k = self.counters
+
+        def drops(f: SequenceFilter) -> str:
+            d = f.stats.dropped
+            return ", ".join(f"{n} {r}" for r, n in sorted(d.items())) or "none refused"
+
+        return (
+            f"companion {self.id} stopped: poses {self.pose_filter.stats.accepted} in "
+            f"({drops(self.pose_filter)}), {self.pose_decimator.dropped} decimated, "
+            f"{k.poses_forwarded} forwarded; setpoints {self.sp_filter.stats.accepted} in "
+            f"({drops(self.sp_filter)}); {k.targets_sent} attitude targets "
+            f"({k.steps_fallback} on the deadline); commands: {k.cmd_repeats} repeats, "
+            f"{k.cmd_timeouts} never acked by the flight controller"
+        )
+
     async def run(self, stop: asyncio.Event) -> None:
         """Run until ``stop`` is set."""
         loop = asyncio.get_running_loop()
         self._loop = loop
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setblocking(False)
+        roomy_receive_buffer(sock)
         sock.bind(
             ("0.0.0.0" if self.cfg.fc_host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0)
         )

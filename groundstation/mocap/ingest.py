@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, Protocol
 
 from groundstation.mocap import natnet
+from groundstation.udp import roomy_receive_buffer
 
 if TYPE_CHECKING:
     from groundstation.bus.session import AsyncBus, BusConfig
@@ -256,6 +257,7 @@ class NatNetSource:
 
     def _data_socket(self) -> socket.socket:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+        roomy_receive_buffer(sock)
         try:
             if self.multicast is None:
                 sock.bind((self.host, self.port))

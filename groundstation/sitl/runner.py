@@ -45,6 +45,7 @@ from groundstation.sitl.codec import Decoder, Encoder
 from groundstation.sitl.fc import Outgoing
 from groundstation.sitl.lockstep import DEFAULT_TIMEOUT, Barrier
 from groundstation.sitl.sim import SitlSim
+from groundstation.udp import roomy_receive_buffer
 
 if TYPE_CHECKING:
     from groundstation.secure.signing import Verifier
@@ -108,6 +109,9 @@ class Endpoint(asyncio.DatagramProtocol):
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            roomy_receive_buffer(sock)
 
     def _admit(self, addr: tuple, now: float) -> bool:
         """A newcomer that authenticated: a free slot, or the slot of a long-silent peer."""

@@ -187,9 +187,14 @@ def test_lockstep_figures_do_not_depend_on_load(procs, ports, tmp_path):
     sitl = [p for p in procs.procs if p.name == "sitl"]
     sitl[-1].stop()  # first: the others' ends are no lockstep faults
     procs.stop_all()
+    others = "".join(  # the closing figures of the pose path's other hops, for a fault's cause
+        p.log.read_text(errors="replace")[-600:]
+        for p in procs.procs
+        if p.name == "relay" or p.name.startswith("companion")
+    )
     for p in sitl:
         text = p.log.read_text(errors="replace")
-        assert "lockstep fault" not in text, text[-2000:]
+        assert "lockstep fault" not in text, text[-2000:] + others
         assert "lockstep:" in text, text[-2000:]  # the SITL's closing figures were printed
 
 
