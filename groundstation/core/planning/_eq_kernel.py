@@ -1,18 +1,25 @@
 """numba kernel of :func:`groundstation.core.planning.equilibrium.hanging_equilibrium_many`.
 
-The same active-set enumeration as the vectorised numpy path (singles, pairs, triples' upper
-then lower points, in that order; the first best candidate wins), the same tolerances, the same
-least-squares tension solve on the active cables and the same failure causes, one configuration
-at a time in compiled loops: no temporaries, so a batch of 40 costs tens of µs instead of the
-numpy path's fixed ~0.7 ms of array overhead. Tests compare the two paths.
+**Where the payload hangs** is the maximiser of d·p over the intersection of the cables' balls, a
+problem of combinatorial dimension 3 (at most three constraints define the optimum). The kernel
+solves it as an LP-type problem (the incremental scheme of Seidel and of Matoušek, Sharir and
+Welzl): the optimum of a small working set W of balls (seeded with the previous configuration's
+defining set and the lowest single cable) is found by trying its active sets of size 1 to 3; if
+it lies outside some other ball, the most violated ball joins W and the new optimum is one of the
+active sets that contain it. A few rounds, each O(|W|² + n), instead of the C(n, 3) triples of the
+numpy path's enumeration (4060 for 30 drones). When a round finds nothing (no common point, or
+round-off), the full enumeration decides, with the numpy path's candidate order and failure
+causes. The optimum is unique (an intersection of balls is strictly convex), so both find the
+same point up to round-off; tests compare them.
 
-Two shortcuts that do not change the answer: a candidate's score is computed before its
-feasibility (one that cannot beat the best so far is not checked against the n balls), and the
-previous configuration's winning active set is scored first (consecutive samples of a plan are
-close, so the best is usually found at once and almost every other candidate is dismissed by its
-score). Candidates carry their enumeration index, and a tie goes to the lower index, so the
-winner is the numpy path's "first best" whatever order they are looked at in. Compiled with
-``nogil``: a 30-drone check on a worker thread leaves the caller's thread running.
+**Tensions** (:func:`cable_tensions`, shared with the numpy path) solve the force balance Σ T_i q_i
+= F (eq. 4 at rest) over every cable taut at that point, for the least-norm T ≥ 0. With three or
+fewer taut cables in general position that is the unique solution; with more (a symmetric ring or
+square: statically indeterminate) it spreads the load evenly instead of putting it on whichever
+two or three cables an enumeration happened to reach first.
+
+Compiled with ``nogil``: a 30-drone check on a worker thread leaves the caller's thread running.
+Without numba (it is a dependency) the same functions run as plain Python.
 """
 
 from __future__ import annotations
@@ -20,10 +27,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency; plain Python then (slow)
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        return args[0] if args and callable(args[0]) else (lambda f: f)
+
 
 FEAS_TOL = 1e-7
 DEGEN = 1e-9
+TIGHT = 1e-3
+"""m: a cable this close to its full length at the payload's position may carry tension (a real
+cable stretches more than that under load; formations written to 0.1 mm would otherwise hang on
+three of their cables by rounding)."""
+WMAX = 16
+"""Largest working set of the incremental solve before the full enumeration takes over."""
 
 
 @njit(cache=True, nogil=True)
@@ -121,21 +141,235 @@ def _triple_point(X, L, i, j, k, sgn):
 
 
 @njit(cache=True, nogil=True)
-def _beats(s, idx, best, best_idx):
-    """Candidate ``idx`` of score s wins over the best so far (ties: the lower index)."""
-    return s > best or (s == best and idx < best_idx)
+def _candidate(X, L, d, i, j, k, side):
+    """(ok, p): the candidate point of active set (i), (i, j) or (i, j, k) (side 0 upper)."""
+    if j < 0:
+        return True, X[i, 0] + L[i] * d[0], X[i, 1] + L[i] * d[1], X[i, 2] + L[i] * d[2]
+    if k < 0:
+        return _pair_point(X, L, i, j, d)
+    return _triple_point(X, L, i, j, k, 1.0 if side == 0 else -1.0)
 
 
 @njit(cache=True, nogil=True)
-def _triple_index(n, i, j, k):
-    """Position of triple (i, j, k), i < j < k, in itertools.combinations(range(n), 3) order."""
-    q = 0
-    for a in range(i):
-        m = n - 1 - a
-        q += m * (m - 1) // 2
-    for b in range(i + 1, j):
-        q += n - 1 - b
-    return q + k - j - 1
+def _inside(px, py, pz, X, L, W, w):
+    """p lies in every ball of the working set W[:w]."""
+    for a in range(w):
+        m = W[a]
+        vx = px - X[m, 0]
+        vy = py - X[m, 1]
+        vz = pz - X[m, 2]
+        if not math.sqrt(vx * vx + vy * vy + vz * vz) <= L[m] + FEAS_TOL:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _try(X, L, d, W, w, i, j, k, best, best_p, basis):
+    """Score active set (i[, j[, k]]) (both points of a triple); the new best score."""
+    for side in range(2 if k >= 0 else 1):
+        good, px, py, pz = _candidate(X, L, d, i, j, k, side)
+        if good:
+            s = px * d[0] + py * d[1] + pz * d[2]
+            if s > best and _inside(px, py, pz, X, L, W, w):
+                best = s
+                best_p[0], best_p[1], best_p[2] = px, py, pz
+                basis[0], basis[1], basis[2] = i, j, k
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _round(X, L, d, W, w, must, best_p, basis):
+    """The best point in every ball of W[:w] over W's active sets (only those containing W[w−1]
+    when ``must``); fills best_p and basis (−1 padded). False: none."""
+    best = -np.inf
+    if must:  # the newcomer j = W[w−1] with none, one or two of the others
+        j = W[w - 1]
+        best = _try(X, L, d, W, w, j, -1, -1, best, best_p, basis)
+        for a in range(w - 1):
+            best = _try(X, L, d, W, w, W[a], j, -1, best, best_p, basis)
+            for b in range(a + 1, w - 1):
+                best = _try(X, L, d, W, w, W[a], W[b], j, best, best_p, basis)
+        return best > -np.inf
+    for a in range(w):
+        best = _try(X, L, d, W, w, W[a], -1, -1, best, best_p, basis)
+        for b in range(a + 1, w):
+            best = _try(X, L, d, W, w, W[a], W[b], -1, best, best_p, basis)
+            for c in range(b + 1, w):
+                best = _try(X, L, d, W, w, W[a], W[b], W[c], best, best_p, basis)
+    return best > -np.inf
+
+
+@njit(cache=True, nogil=True)
+def _incremental(X, L, d, n, W, w, best_p, basis):
+    """The optimum by growing the working set W[:w] (seeded by the caller); False when a round
+    finds no point (the full enumeration then decides)."""
+    if not _round(X, L, d, W, w, False, best_p, basis):
+        return False
+    while True:
+        worst, jmax = FEAS_TOL, -1
+        for m in range(n):
+            vx = best_p[0] - X[m, 0]
+            vy = best_p[1] - X[m, 1]
+            vz = best_p[2] - X[m, 2]
+            v = math.sqrt(vx * vx + vy * vy + vz * vz) - L[m]
+            if v > worst:
+                worst, jmax = v, m
+        if jmax < 0:
+            return True
+        if w == W.shape[0]:
+            return False
+        W[w] = jmax
+        w += 1
+        if not _round(X, L, d, W, w, True, best_p, basis):
+            return False
+
+
+@njit(cache=True, nogil=True)
+def _enumerate(X, L, d, n, best_p, basis):
+    """Every active set in the numpy path's order (singles, pairs, triples upper then lower;
+    the first best wins); False when no candidate lies in every ball."""
+    last = np.zeros(1, dtype=np.int64)
+    best = -np.inf
+    best_idx = 1 << 62
+    P = n * (n - 1) // 2
+    Q = n * (n - 1) * (n - 2) // 6
+    idx = 0
+    for i in range(n):
+        px = X[i, 0] + L[i] * d[0]
+        py = X[i, 1] + L[i] * d[1]
+        pz = X[i, 2] + L[i] * d[2]
+        s = px * d[0] + py * d[1] + pz * d[2]
+        if s > best and _feasible(px, py, pz, X, L, n, last):
+            best, best_idx = s, idx
+            best_p[0], best_p[1], best_p[2] = px, py, pz
+            basis[0], basis[1], basis[2] = i, -1, -1
+        idx += 1
+    for i in range(n):
+        for j in range(i + 1, n):
+            good, px, py, pz = _pair_point(X, L, i, j, d)
+            if good:
+                s = px * d[0] + py * d[1] + pz * d[2]
+                if s > best and _feasible(px, py, pz, X, L, n, last):
+                    best, best_idx = s, idx
+                    best_p[0], best_p[1], best_p[2] = px, py, pz
+                    basis[0], basis[1], basis[2] = i, j, -1
+            idx += 1
+    t = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            for k in range(j + 1, n):
+                for side in range(2):
+                    good, px, py, pz = _triple_point(X, L, i, j, k, 1.0 if side == 0 else -1.0)
+                    if good:
+                        s = px * d[0] + py * d[1] + pz * d[2]
+                        c_idx = n + P + side * Q + t
+                        if (s > best or (s == best and c_idx < best_idx)) and _feasible(
+                            px, py, pz, X, L, n, last
+                        ):
+                            best, best_idx = s, c_idx
+                            best_p[0], best_p[1], best_p[2] = px, py, pz
+                            basis[0], basis[1], basis[2] = i, j, k
+                t += 1
+    return best > -np.inf
+
+
+@njit(cache=True, nogil=True)
+def _min_norm(q, keep, F, lam):
+    """λ (3,) with Σ_keep q_i q_iᵀ λ = F projected on span{q_i}: the least-norm tensions of the
+    kept cables are q_iᵀλ. Solved in an orthonormal basis of that span (Gram–Schmidt), so two
+    cables in a plane, or many at one angle, give a well-posed 1–3 dimensional system."""
+    E = np.zeros((3, 3))
+    r = 0
+    for m in range(q.shape[0]):
+        if not keep[m] or r == 3:
+            continue
+        vx, vy, vz = q[m, 0], q[m, 1], q[m, 2]
+        for a in range(r):
+            h = vx * E[a, 0] + vy * E[a, 1] + vz * E[a, 2]
+            vx, vy, vz = vx - h * E[a, 0], vy - h * E[a, 1], vz - h * E[a, 2]
+        nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if nv > 1e-9:
+            E[r, 0], E[r, 1], E[r, 2] = vx / nv, vy / nv, vz / nv
+            r += 1
+    lam[0] = lam[1] = lam[2] = 0.0
+    if r == 0:
+        return
+    M = np.zeros((3, 4))  # [Σ u uᵀ | f] in the basis, r × (r + 1)
+    u = np.empty(3)
+    for m in range(q.shape[0]):
+        if keep[m]:
+            for a in range(r):
+                u[a] = q[m, 0] * E[a, 0] + q[m, 1] * E[a, 1] + q[m, 2] * E[a, 2]
+            for a in range(r):
+                for c in range(r):
+                    M[a, c] += u[a] * u[c]
+    for a in range(r):
+        M[a, 3] = F[0] * E[a, 0] + F[1] * E[a, 1] + F[2] * E[a, 2]
+    for c in range(r):  # Gaussian elimination, partial pivoting, on the r × r block
+        piv = c
+        for a in range(c + 1, r):
+            if abs(M[a, c]) > abs(M[piv, c]):
+                piv = a
+        for cc in range(4):
+            M[c, cc], M[piv, cc] = M[piv, cc], M[c, cc]
+        for a in range(c + 1, r):
+            f = M[a, c] / M[c, c]
+            for cc in range(c, r):
+                M[a, cc] -= f * M[c, cc]
+            M[a, 3] -= f * M[c, 3]
+    mu = np.zeros(3)
+    for a in range(r - 1, -1, -1):
+        v = M[a, 3]
+        for cc in range(a + 1, r):
+            v -= M[a, cc] * mu[cc]
+        mu[a] = v / M[a, a]
+    for a in range(r):
+        lam[0] += mu[a] * E[a, 0]
+        lam[1] += mu[a] * E[a, 1]
+        lam[2] += mu[a] * E[a, 2]
+
+
+@njit(cache=True, nogil=True)
+def cable_tensions(X, L, F, p, T, slack, taut):
+    """Tensions (n,) ≥ 0 of least norm with Σ T_i q_i = F over the cables taut at p (within
+    :data:`TIGHT`); slack (n,) and taut (n,) alongside. Dual active set: T_i = max(0, q_iᵀλ)
+    with λ from the normal equations of the cables kept, until the kept set is stable."""
+    n = X.shape[0]
+    q = np.empty((n, 3))
+    cand = np.zeros(n, dtype=np.bool_)
+    keep = np.zeros(n, dtype=np.bool_)
+    lam = np.zeros(3)
+    for m in range(n):
+        vx, vy, vz = p[0] - X[m, 0], p[1] - X[m, 1], p[2] - X[m, 2]
+        dn = math.sqrt(vx * vx + vy * vy + vz * vz)
+        slack[m] = max(L[m] - dn, 0.0)
+        if dn > 0:
+            q[m, 0], q[m, 1], q[m, 2] = vx / dn, vy / dn, vz / dn
+        else:
+            q[m, 0], q[m, 1], q[m, 2] = 0.0, 0.0, -1.0
+        cand[m] = keep[m] = dn >= L[m] - TIGHT
+        T[m] = 0.0
+        taut[m] = False
+    fn = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
+    if fn <= 1e-12:
+        return
+    for _ in range(2 * n + 4):
+        _min_norm(q, keep, F, lam)
+        changed = False
+        for m in range(n):
+            if cand[m]:
+                pos = q[m, 0] * lam[0] + q[m, 1] * lam[1] + q[m, 2] * lam[2] > 0.0
+                if pos != keep[m]:
+                    keep[m] = pos
+                    changed = True
+        if not changed:
+            break
+    thr = 1e-9 * fn
+    for m in range(n):
+        if keep[m]:
+            t = q[m, 0] * lam[0] + q[m, 1] * lam[1] + q[m, 2] * lam[2]
+            T[m] = max(t, 0.0)
+            taut[m] = T[m] > thr
 
 
 @njit(cache=True, nogil=True)
@@ -144,131 +378,42 @@ def equilibrium_kernel(X_all, L_all, F_all, pos, T_out, slack, taut, ok, cause):
     slack (B, n), taut (B, n), ok (B,), cause (B, 2)."""
     B = X_all.shape[0]
     n = X_all.shape[1]
-    P = n * (n - 1) // 2
-    Q = n * (n - 1) * (n - 2) // 6
     d = np.empty(3)
     best_p = np.empty(3)
-    act = np.zeros(n, dtype=np.bool_)
-    q = np.empty((n, 3))
-    M = np.empty((n, n))
-    rhs = np.empty(n)
-    last = np.zeros(1, dtype=np.int64)
-    prev0, prev1, prev2, prev_side = -1, -1, -1, 0  # the previous configuration's winner
+    basis = np.full(3, -1, dtype=np.int64)
+    prev = np.full(3, -1, dtype=np.int64)  # the previous configuration's defining set
+    W = np.empty(min(WMAX, max(n, 1)), dtype=np.int64)
     for b in range(B):
         X = X_all[b]
         L = L_all[b]
         F = F_all[b]
         fn = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
-        no_force = fn <= 1e-12
-        if no_force:
+        if fn <= 1e-12:
             d[0], d[1], d[2] = 0.0, 0.0, -1.0
         else:
             d[0], d[1], d[2] = F[0] / fn, F[1] / fn, F[2] / fn
-        best = -np.inf
-        best_idx = 1 << 62
-        bk0, bk1, bk2 = -1, -1, -1  # active set of the best candidate
-        # the previous winner first (a seed: it is looked at again in order below, harmlessly)
-        if prev0 >= 0:
-            if prev1 < 0:
-                good = True
-                px = X[prev0, 0] + L[prev0] * d[0]
-                py = X[prev0, 1] + L[prev0] * d[1]
-                pz = X[prev0, 2] + L[prev0] * d[2]
-                idx = prev0
-            elif prev2 < 0:
-                good, px, py, pz = _pair_point(X, L, prev0, prev1, d)
-                i, j = prev0, prev1
-                idx = n + i * (2 * n - i - 1) // 2 + (j - i - 1)
-            else:
-                sgn = 1.0 if prev_side == 0 else -1.0
-                good, px, py, pz = _triple_point(X, L, prev0, prev1, prev2, sgn)
-                idx = n + P + prev_side * Q + _triple_index(n, prev0, prev1, prev2)
-            if good:
-                s = px * d[0] + py * d[1] + pz * d[2]
-                if _beats(s, idx, best, best_idx) and _feasible(px, py, pz, X, L, n, last):
-                    best, best_idx = s, idx
-                    best_p[0], best_p[1], best_p[2] = px, py, pz
-                    bk0, bk1, bk2 = prev0, prev1, prev2
-        side_best = prev_side
-        # singles
-        idx = 0
+        # seed: the previous defining set and the single cable whose lowest point is highest
+        w = 0
+        for a in range(3):
+            if prev[a] >= 0 and prev[a] < n:
+                W[w] = prev[a]
+                w += 1
+        low, lo_i = np.inf, 0
         for i in range(n):
-            px = X[i, 0] + L[i] * d[0]
-            py = X[i, 1] + L[i] * d[1]
-            pz = X[i, 2] + L[i] * d[2]
-            s = px * d[0] + py * d[1] + pz * d[2]
-            if _beats(s, idx, best, best_idx) and _feasible(px, py, pz, X, L, n, last):
-                best, best_idx = s, idx
-                best_p[0], best_p[1], best_p[2] = px, py, pz
-                bk0, bk1, bk2 = i, -1, -1
-            idx += 1
-        # pairs
-        for i in range(n):
-            for j in range(i + 1, n):
-                good, px, py, pz = _pair_point(X, L, i, j, d)
-                if good:
-                    s = px * d[0] + py * d[1] + pz * d[2]
-                    if _beats(s, idx, best, best_idx) and _feasible(px, py, pz, X, L, n, last):
-                        best, best_idx = s, idx
-                        best_p[0], best_p[1], best_p[2] = px, py, pz
-                        bk0, bk1, bk2 = i, j, -1
-                idx += 1
-        # triples (i, j, k): both points at once, the upper one indexed before every lower one
-        # as in the numpy path; what depends on (i, j) only is computed once
-        t = 0  # the triple's position in combinations order
-        for i in range(n):
-            for j in range(i + 1, n):
-                ex = X[j, 0] - X[i, 0]
-                ey = X[j, 1] - X[i, 1]
-                ez = X[j, 2] - X[i, 2]
-                dab = math.sqrt(ex * ex + ey * ey + ez * ez)
-                if not dab > DEGEN:
-                    t += n - j - 1
-                    continue
-                ex, ey, ez = ex / dab, ey / dab, ez / dab
-                r1, rb = L[i], L[j]
-                x = (r1 * r1 - rb * rb + dab * dab) / (2 * dab)
-                for k in range(j + 1, n):
-                    vx = X[k, 0] - X[i, 0]
-                    vy = X[k, 1] - X[i, 1]
-                    vz = X[k, 2] - X[i, 2]
-                    ii = ex * vx + ey * vy + ez * vz
-                    fx, fy, fz = vx - ii * ex, vy - ii * ey, vz - ii * ez
-                    jn = math.sqrt(fx * fx + fy * fy + fz * fz)
-                    if not jn > DEGEN:
-                        t += 1
-                        continue
-                    fx, fy, fz = fx / jn, fy / jn, fz / jn
-                    jj = fx * vx + fy * vy + fz * vz
-                    if not abs(jj) > DEGEN:  # collinear to rounding (huge coordinates)
-                        t += 1
-                        continue
-                    rc = L[k]
-                    y = (r1 * r1 - rc * rc + ii * ii + jj * jj) / (2 * jj) - (ii / jj) * x
-                    z2 = r1 * r1 - x * x - y * y
-                    if z2 < -FEAS_TOL * (1.0 + r1):
-                        t += 1
-                        continue
-                    gx = ey * fz - ez * fy
-                    gy = ez * fx - ex * fz
-                    gz = ex * fy - ey * fx
-                    bx = X[i, 0] + x * ex + y * fx
-                    by = X[i, 1] + x * ey + y * fy
-                    bz = X[i, 2] + x * ez + y * fz
-                    z = math.sqrt(max(z2, 0.0))
-                    for side in range(2):
-                        zs = z if side == 0 else -z
-                        px, py, pz = bx + zs * gx, by + zs * gy, bz + zs * gz
-                        s = px * d[0] + py * d[1] + pz * d[2]
-                        idx = n + P + side * Q + t
-                        if _beats(s, idx, best, best_idx) and _feasible(px, py, pz, X, L, n, last):
-                            best, best_idx = s, idx
-                            best_p[0], best_p[1], best_p[2] = px, py, pz
-                            bk0, bk1, bk2 = i, j, k
-                            side_best = side
-                    t += 1
-        if not best > -np.inf:
-            prev0 = -1
+            s = X[i, 0] * d[0] + X[i, 1] * d[1] + X[i, 2] * d[2] + L[i]
+            if s < low:
+                low, lo_i = s, i
+        seen = False
+        for a in range(w):
+            seen = seen or W[a] == lo_i
+        if not seen:
+            W[w] = lo_i
+            w += 1
+        found = _incremental(X, L, d, n, W, w, best_p, basis)
+        if not (found and math.isfinite(best_p[0] + best_p[1] + best_p[2])):
+            found = _enumerate(X, L, d, n, best_p, basis)
+        if not found:
+            prev[0] = prev[1] = prev[2] = -1
             ok[b] = False
             pos[b, 0] = pos[b, 1] = pos[b, 2] = np.nan
             for m in range(n):
@@ -292,53 +437,8 @@ def equilibrium_kernel(X_all, L_all, F_all, pos, T_out, slack, taut, ok, cause):
             else:
                 cause[b, 0], cause[b, 1] = -1, -1
             continue
-        prev0, prev1, prev2, prev_side = bk0, bk1, bk2, side_best
+        prev[0], prev[1], prev[2] = basis[0], basis[1], basis[2]
         ok[b] = True
         cause[b, 0], cause[b, 1] = -1, -1
         pos[b, 0], pos[b, 1], pos[b, 2] = best_p[0], best_p[1], best_p[2]
-        for m in range(n):
-            act[m] = m in (bk0, bk1, bk2)
-            vx = best_p[0] - X[m, 0]
-            vy = best_p[1] - X[m, 1]
-            vz = best_p[2] - X[m, 2]
-            dn = math.sqrt(vx * vx + vy * vy + vz * vz)
-            slack[b, m] = max(L[m] - dn, 0.0)
-            s = dn if dn > 0 else 1.0
-            q[m, 0], q[m, 1], q[m, 2] = vx / s, vy / s, vz / s
-        # least squares on the active cables: (QᵀQ) T = Qᵀ F, inactive rows pinned to T = 0
-        for r in range(n):
-            for c in range(n):
-                v = 0.0
-                if act[r] and act[c]:
-                    v = q[r, 0] * q[c, 0] + q[r, 1] * q[c, 1] + q[r, 2] * q[c, 2]
-                if r == c:
-                    v += 1e-12 + (0.0 if act[c] else 1.0)
-                M[r, c] = v
-            rhs[r] = (q[r, 0] * F[0] + q[r, 1] * F[1] + q[r, 2] * F[2]) if act[r] else 0.0
-        # Gaussian elimination with partial pivoting
-        for c in range(n):
-            p = c
-            for r in range(c + 1, n):
-                if abs(M[r, c]) > abs(M[p, c]):
-                    p = r
-            if p != c:
-                for cc in range(n):
-                    M[c, cc], M[p, cc] = M[p, cc], M[c, cc]
-                rhs[c], rhs[p] = rhs[p], rhs[c]
-            for r in range(c + 1, n):
-                f = M[r, c] / M[c, c]
-                for cc in range(c, n):
-                    M[r, cc] -= f * M[c, cc]
-                rhs[r] -= f * rhs[c]
-        for r in range(n - 1, -1, -1):
-            v = rhs[r]
-            for cc in range(r + 1, n):
-                v -= M[r, cc] * T_out[b, cc]
-            T_out[b, r] = v / M[r, r]
-        thr = 1e-9 * max(fn, 1e-12)
-        for m in range(n):
-            t = max(T_out[b, m], 0.0) if act[m] else 0.0
-            if no_force:
-                t = 0.0
-            T_out[b, m] = t
-            taut[b, m] = t > thr
+        cable_tensions(X, L, F, best_p, T_out[b], slack[b], taut[b])

@@ -7,12 +7,15 @@ accelerating formation) it settles where the potential −F·p is least, i.e. it
 d = F/‖F‖ (the lowest point when F is gravity alone). That is a small convex problem; slack cables
 are its inactive constraints, and its multipliers are the tensions.
 
-The optimum has at most three active constraints (in 3-D), so it is found exactly by enumerating
-active sets of size 1 (the point l_i along d from one drone), 2 (the extreme point along d of a
-two-sphere intersection circle) and 3 (the two intersection points of three spheres), keeping the
-candidates that lie inside every ball, and taking the best. Tensions then follow from the force
-balance on the payload on the active cables, Σ T_i q_i = F with q_i the unit vector from drone i to
-the payload (eq. 4 at rest), T_i ≥ 0.
+The optimum has at most three active constraints (in 3-D): each candidate is the point of an
+active set of size 1 (the point l_i along d from one drone), 2 (the extreme point along d of a
+two-sphere intersection circle) or 3 (the two intersection points of three spheres), and the
+optimum is the best candidate inside every ball. The solver (``_eq_kernel``) finds it by an
+incremental LP-type search over a few working sets; the numpy path here enumerates every
+candidate and is the reference the solver is tested against. Tensions then follow from the force
+balance on the payload over the cables taut there, Σ T_i q_i = F with q_i the unit vector from
+drone i to the payload (eq. 4 at rest), T_i ≥ 0, least-norm when more than three cables are taut
+(:func:`~groundstation.core.planning._eq_kernel.cable_tensions`).
 
 Everything is vectorised over a leading batch axis (:func:`hanging_equilibrium_many`);
 :func:`hanging_equilibrium` is the single-configuration convenience wrapper.
@@ -20,7 +23,6 @@ Everything is vectorised over a leading batch axis (:func:`hanging_equilibrium_m
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import combinations
@@ -29,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from groundstation.core.frames import GRAVITY
+from groundstation.core.planning._eq_kernel import cable_tensions, equilibrium_kernel
 
 Array = NDArray[np.float64]
 
@@ -97,20 +100,14 @@ class EquilibriumBatch:
 
 
 @lru_cache(maxsize=16)
-def _combos(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """Index arrays of all pairs (P, 2) and triples (Q, 3) of n drones, and member masks (C, n).
+def _combos(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Index arrays of all pairs (P, 2) and triples (Q, 3) of n drones.
 
     Candidate order: n singles, P pairs, Q triples (upper point), Q triples (lower point).
     """
     pairs = np.array(list(combinations(range(n), 2)), dtype=np.int64).reshape(-1, 2)
     triples = np.array(list(combinations(range(n), 3)), dtype=np.int64).reshape(-1, 3)
-    members = [np.eye(n, dtype=bool)]
-    m2 = np.zeros((len(pairs), n), dtype=bool)
-    m2[np.arange(len(pairs))[:, None], pairs] = True
-    m3 = np.zeros((len(triples), n), dtype=bool)
-    m3[np.arange(len(triples))[:, None], triples] = True
-    members += [m2, m3, m3]
-    return pairs, triples, np.concatenate(members, axis=0)
+    return pairs, triples
 
 
 def _unit(v: Array) -> tuple[Array, Array]:
@@ -159,10 +156,8 @@ def hanging_equilibrium_many(
     return _many_numpy(X, L, F)
 
 
-try:  # the compiled kernel when numba is installed (the project depends on it)
-    from groundstation.core.planning._eq_kernel import equilibrium_kernel as _kernel
-except ImportError:  # pragma: no cover
-    _kernel = None
+_kernel = equilibrium_kernel
+"""The solver (compiled by numba; the numpy path is the reference it is tested against)."""
 
 
 def _many_kernel(X: Array, L: Array, F: Array) -> EquilibriumBatch:
@@ -187,7 +182,7 @@ def _many_numpy(X: Array, L: Array, F: Array) -> EquilibriumBatch:
     no_force = fnorm <= 1e-12
     d[no_force] = (0.0, 0.0, -1.0)
 
-    pairs, triples, members = _combos(n)
+    pairs, triples = _combos(n)
     cands = [X + L[..., None] * d[:, None, :]]  # singles (B, n, 3)
 
     if len(pairs):
@@ -242,17 +237,11 @@ def _many_numpy(X: Array, L: Array, F: Array) -> EquilibriumBatch:
     ok = np.isfinite(score[np.arange(B), best])
 
     pos = P[np.arange(B), best]
-    active = members[best]  # (B, n)
-    diff = pos[:, None, :] - X  # (B, n, 3)
-    q, dn_ = _unit(diff)
-    # least squares on the active cables: (QᵀQ) T = Qᵀ F, inactive rows pinned to T = 0
-    Q = np.where(active[..., None], q, 0.0)  # (B, n, 3)
-    M = np.einsum("bik,bjk->bij", Q, Q) + np.eye(n) * (~active)[:, None, :] + 1e-12 * np.eye(n)
-    T = np.linalg.solve(M, np.einsum("bik,bk->bi", Q, F)[..., None])[..., 0]
-    T = np.where(active, np.maximum(T, 0.0), 0.0)
-    T[no_force] = 0.0
-    slack = np.maximum(L - dn_, 0.0)
-    taut = np.greater(T, 1e-9 * np.maximum(fnorm, 1e-12)[:, None])
+    T = np.zeros((B, n))
+    slack = np.zeros((B, n))
+    taut = np.zeros((B, n), dtype=bool)
+    for b in np.flatnonzero(ok):  # the kernel's tension solve: one implementation
+        cable_tensions(X[b], L[b], F[b], pos[b], T[b], slack[b], taut[b])
 
     cause = np.full((B, 2), -1, dtype=np.int64)
     if not np.all(ok):
@@ -280,119 +269,13 @@ def hanging_equilibrium(
     """Static payload equilibrium for drones (n, 3) on cables (n,) holding payload_mass kg.
 
     extra_force (3,), N: a steady force on the payload besides gravity (e.g. wind drag).
-    Same answer as :func:`hanging_equilibrium_many`, by a scalar path (tens of µs for n = 3).
+    The one-configuration case of :func:`hanging_equilibrium_many`.
     """
     X = np.asarray(drones, dtype=float)
-    L = np.broadcast_to(np.asarray(cable_lengths, dtype=float), X.shape[:1])
-    F = [0.0, 0.0, -payload_mass * gravity]
-    if extra_force is not None:
-        F = [a + float(b) for a, b in zip(F, np.asarray(extra_force, dtype=float), strict=True)]
-    if X.ndim == 2 and X.shape[1] == 3 and X.shape[0] <= 6:
-        out = _single(X.tolist(), L.tolist(), F)
-        if out is not None:
-            return out
+    if X.ndim != 2 or X.shape[-1] != 3:
+        raise ValueError(f"drones must be (n, 3), got {X.shape}")
     ef = None if extra_force is None else np.asarray(extra_force, dtype=float)[None]
-    return hanging_equilibrium_many(X[None], L, payload_mass, ef, gravity).item(0)
-
-
-def _sub(a: list[float], b: list[float]) -> list[float]:
-    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-
-
-def _dot(a: list[float], b: list[float]) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _axpy(x: list[float], s: float, v: list[float]) -> list[float]:
-    return [x[0] + s * v[0], x[1] + s * v[1], x[2] + s * v[2]]
-
-
-def _single(X: list[list[float]], L: list[float], F: list[float]) -> Equilibrium | None:
-    """Pure-Python active-set enumeration for one small configuration; None when degenerate
-    enough (no force, parallel geometry) to leave to the vectorised path."""
-    n = len(X)
-    fn = math.sqrt(_dot(F, F))
-    if fn <= 1e-12:
-        return None
-    d = [F[0] / fn, F[1] / fn, F[2] / fn]
-    best: tuple[float, list[float], tuple[int, ...]] | None = None
-
-    def consider(p: list[float], act: tuple[int, ...]) -> None:
-        nonlocal best
-        sc = _dot(p, d)
-        if best is not None and sc <= best[0]:
-            return
-        for k in range(n):
-            v = _sub(p, X[k])
-            if _dot(v, v) > (L[k] + _FEAS_TOL) ** 2:
-                return
-        best = (sc, p, act)
-
-    for i in range(n):
-        consider(_axpy(X[i], L[i], d), (i,))
-    for i, j in combinations(range(n), 2):
-        e = _sub(X[j], X[i])
-        D = math.sqrt(_dot(e, e))
-        if D <= _DEGEN:
-            continue
-        u = [e[0] / D, e[1] / D, e[2] / D]
-        a = (D * D + L[i] ** 2 - L[j] ** 2) / (2 * D)
-        r2 = L[i] ** 2 - a * a
-        if r2 < -_FEAS_TOL:
-            continue
-        w = _axpy(d, -_dot(d, u), u)
-        wn = math.sqrt(_dot(w, w))
-        if wn <= 1e-12:
-            return None
-        consider(_axpy(_axpy(X[i], a, u), math.sqrt(max(r2, 0.0)) / wn, w), (i, j))
-    for i, j, k in combinations(range(n), 3):
-        e = _sub(X[j], X[i])
-        dab = math.sqrt(_dot(e, e))
-        if dab <= _DEGEN:
-            continue
-        ex = [e[0] / dab, e[1] / dab, e[2] / dab]
-        v13 = _sub(X[k], X[i])
-        ii = _dot(ex, v13)
-        ey = _axpy(v13, -ii, ex)
-        jn = math.sqrt(_dot(ey, ey))
-        if jn <= _DEGEN:
-            continue
-        ey = [ey[0] / jn, ey[1] / jn, ey[2] / jn]
-        jj = _dot(ey, v13)
-        if not abs(jj) > _DEGEN:  # collinear to rounding (coordinates near 1e154: the fuzz test)
-            continue
-        ez = [
-            ex[1] * ey[2] - ex[2] * ey[1],
-            ex[2] * ey[0] - ex[0] * ey[2],
-            ex[0] * ey[1] - ex[1] * ey[0],
-        ]
-        x = (L[i] ** 2 - L[j] ** 2 + dab * dab) / (2 * dab)
-        y = (L[i] ** 2 - L[k] ** 2 + ii * ii + jj * jj) / (2 * jj) - (ii / jj) * x
-        z2 = L[i] ** 2 - x * x - y * y
-        if z2 < -_FEAS_TOL * (1.0 + L[i]):
-            continue
-        z = math.sqrt(max(z2, 0.0))
-        base = _axpy(_axpy(X[i], x, ex), y, ey)
-        consider(_axpy(base, z, ez), (i, j, k))
-        consider(_axpy(base, -z, ez), (i, j, k))
-    if best is None:
-        return None  # the vectorised path names the cause
-    _, p, act = best
-    if not all(math.isfinite(v) for v in p):
-        return None  # overflowed: the vectorised path decides
-    qs = []
-    slack = np.zeros(n)
-    for m in range(n):
-        v = _sub(p, X[m])
-        dn = math.sqrt(_dot(v, v))
-        slack[m] = max(L[m] - dn, 0.0)
-        qs.append([v[0] / dn, v[1] / dn, v[2] / dn] if dn > 0 else [0.0, 0.0, -1.0])
-    Q = np.array([qs[m] for m in act])  # (k, 3)
-    t_act = np.linalg.solve(Q @ Q.T + 1e-12 * np.eye(len(act)), Q @ np.array(F))
-    T = np.zeros(n)
-    T[list(act)] = np.maximum(t_act, 0.0)
-    taut = np.greater(T, 1e-9 * fn)
-    return Equilibrium(True, np.array(p), T, taut, slack, None)
+    return hanging_equilibrium_many(X[None], cable_lengths, payload_mass, ef, gravity).item(0)
 
 
 def cable_directions(drones: ArrayLike, payload_pos: ArrayLike) -> Array:

@@ -169,6 +169,20 @@ def _norm(v: Array, keepdims: bool = False) -> Array:
     return out[..., None] if keepdims else out
 
 
+def _gram_dist2(A: Array, B: Array) -> Array:
+    """Squared distances (T, i, j) between the points A (T, i, 3) and B (T, j, 3), from their
+    products about each sample's mean of A (small batched matmuls instead of (T, i, j, 3)
+    differences; the centring keeps the cancellation at round-off for any offset)."""
+    c = A.mean(axis=1, keepdims=True)
+    a, b = A - c, B - c
+    d2 = (
+        np.einsum("tik,tik->ti", a, a)[:, :, None]
+        + np.einsum("tjk,tjk->tj", b, b)[:, None, :]
+        - 2.0 * (a @ b.transpose(0, 2, 1))
+    )
+    return np.maximum(d2, 0.0)
+
+
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     """Contiguous True runs of a 1-D mask as (start, stop) index pairs."""
     if not mask.any():
@@ -318,10 +332,11 @@ def check_samples(
     )
 
     # --- separation (‖γ_i‖ ≥ L, ‖γ_i − γ_j‖ ≥ L, and the bodies)
+    D2 = _gram_dist2(X, X)  # (T, n, n) squared drone–drone distances
     pairs = list(combinations(range(n), 2))
     if pairs:
-        P = np.array(pairs)
-        sep = _norm(X[:, P[:, 0]] - X[:, P[:, 1]])  # (T, P)
+        P = np.stack(np.triu_indices(n, 1), axis=1)  # the order of combinations(range(n), 2)
+        sep = np.sqrt(D2[:, P[:, 0], P[:, 1]])  # (T, P)
         sep_lim = np.maximum(lim.separation, r[P[:, 0]] + r[P[:, 1]] + lim.drone_clearance)
         w = np.unravel_index(np.argmin(sep), sep.shape)
         report.min_separation = (float(sep[w]), float(t[w[0]]), pairs[int(w[1])])
@@ -517,13 +532,15 @@ def check_samples(
 
     # drones vs the other drones' cables (a cable through a rotor disc)
     if n > 1:
-        seg_a = X[:, None, :, :]  # cable j starts at drone j ...
-        seg_d = np.where(finite_pay[:, None, None, None], pay_safe[:, None, None, :] - seg_a, 0.0)
-        rel = X[:, :, None, :] - seg_a  # (T, i, j, 3)
-        L2 = np.maximum(np.einsum("tijk,tijk->tij", seg_d, seg_d), 1e-12)
-        u = np.clip(np.einsum("tijk,tijk->tij", rel, seg_d) / L2, 0.0, 1.0)
-        gap = rel - u[..., None] * seg_d
-        dc = np.sqrt(np.einsum("tijk,tijk->tij", gap, gap)) - r[None, :, None]
+        # cable j runs from drone j along seg_d_j to the payload; drone i's nearest point on it
+        # is at u = clip(rel·seg_d / |seg_d|², 0, 1), rel = x_i − x_j, and
+        # |rel − u seg_d|² = |rel|² − 2u rel·seg_d + u²|seg_d|², from (T, n, n) products only
+        seg_d = np.where(finite_pay[:, None, None], pay_safe[:, None, :] - X, 0.0)  # (T, j, 3)
+        L2 = np.maximum(np.einsum("tjk,tjk->tj", seg_d, seg_d), 1e-12)[:, None, :]
+        rd = X @ seg_d.transpose(0, 2, 1) - np.einsum("tjk,tjk->tj", X, seg_d)[:, None, :]
+        u = np.clip(rd / L2, 0.0, 1.0)  # (T, i, j)
+        g2 = D2 - 2 * u * rd + u * u * L2
+        dc = np.sqrt(np.maximum(g2, 0.0)) - r[None, :, None]
         dc = np.where(np.eye(n, dtype=bool)[None] | ~finite_pay[:, None, None], np.inf, dc)
         dc = dc.reshape(T_, n * n)
         track("drone / cables", dc)

@@ -153,7 +153,9 @@ def test_degenerate_coincident_drones() -> None:
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 5])
-def test_scalar_path_matches_vectorised(n: int) -> None:
+def test_one_configuration_matches_the_batch(n: int) -> None:
+    """Alone or in a batch (where the solver starts from the previous configuration's answer),
+    every configuration gets the same equilibrium."""
     rng = np.random.default_rng(100 + n)
     B = 200
     XB = rng.uniform([-1, -1, 1.0], [1, 1, 2.0], size=(B, n, 3))
@@ -209,3 +211,67 @@ def test_huge_coordinates_are_refused_not_a_crash_or_nan() -> None:
     x = np.array([[0.0, 0.0, 1.8], [1.0, 1.5636056610964128e154, 1.8], [1.0, -0.6, 1.8]])
     eq = hanging_equilibrium(x, [1.2, 1.2, 1.2], 0.3)
     assert not eq.ok and eq.reason
+
+
+def ring(n: int, radius: float, z: float = 2.0) -> np.ndarray:
+    ang = 2 * np.pi * np.arange(n) / n
+    return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(n, z)], axis=1)
+
+
+@pytest.mark.parametrize(("n", "decimals"), [(4, None), (6, None), (30, None), (30, 4)])
+def test_symmetric_ring_shares_the_load_evenly(n: int, decimals: int | None) -> None:
+    """n equal cables on a ring (statically indeterminate beyond three): every cable taut, each
+    T = m0 g / (n cos θ) with cos θ = hang / l, the payload under the centre. Also with the
+    positions rounded to 0.1 mm as a mission file writes them (cables within 1 mm of taut)."""
+    R, hang, m0 = 1.5, 1.0, 0.4
+    X = ring(n, R)
+    if decimals is not None:
+        X = np.round(X + np.array([0.123456, -0.654321, 0.0]), decimals)
+    length = float(np.hypot(R, hang))
+    eq = hanging_equilibrium(X, [length] * n, m0)
+    assert eq.ok and eq.taut.all(), eq.tensions
+    np.testing.assert_allclose(eq.pos[2], 2.0 - hang, atol=2e-4)
+    want = m0 * GRAVITY / (n * hang / length)
+    np.testing.assert_allclose(eq.tensions, want, rtol=2e-3 if decimals else 1e-9)
+    q = cable_directions(X, eq.pos)
+    np.testing.assert_allclose(eq.tensions @ q, [0, 0, -m0 * GRAVITY], atol=1e-9)
+
+
+def test_two_diagonals_of_a_square_are_not_made_to_carry_it_alone() -> None:
+    """A square's diagonal pair alone could hold the payload (the old enumeration put it all on
+    them, twice the real tension); every corner carries a quarter."""
+    X = ring(4, 1.0)
+    eq = hanging_equilibrium(X, [1.5] * 4, 0.4)
+    np.testing.assert_allclose(eq.tensions, eq.tensions[0], rtol=1e-9)
+    assert eq.taut.all()
+
+
+@pytest.mark.parametrize("n", [3, 6, 12, 30])
+def test_incremental_search_finds_the_enumerations_point(n: int) -> None:
+    """The kernel's LP-type search and the full enumeration of every active set agree on random
+    configurations (both kernel functions, called directly)."""
+    from groundstation.core.planning import _eq_kernel as k
+
+    rng = np.random.default_rng(7 * n)
+    found = 0
+    for _ in range(60):
+        L = rng.uniform(0.8, 3.0, size=n)
+        up = rng.normal(size=(n, 3))
+        up[:, 2] = np.abs(up[:, 2]) + 0.5
+        up /= np.linalg.norm(up, axis=1, keepdims=True)
+        X = up * (L * rng.uniform(0.6, 1.0, size=n))[:, None]  # every ball holds the origin
+        d = rng.normal(size=3)
+        d[2] -= 3.0
+        d /= np.linalg.norm(d)
+        W = np.zeros(k.WMAX, dtype=np.int64)
+        W[0] = int(np.argmin(X @ d + L))
+        p1, p2 = np.empty(3), np.empty(3)
+        b1, b2 = np.full(3, -1), np.full(3, -1)
+        inc = k._incremental(X, L, d, n, W, 1, p1, b1)
+        full = k._enumerate(X, L, d, n, p2, b2)
+        if inc:
+            assert full
+            np.testing.assert_allclose(p1, p2, atol=1e-9)
+            found += 1
+        # inc False: a working set over WMAX or round-off; the enumeration decides
+    assert found >= 55
