@@ -75,6 +75,10 @@ SETPOINT_HZ = 50.0
 STATUS_HZ = 5.0
 DRONES_HZ = 10.0
 POSES_HZ = 30.0
+_PLAIN_EMPTY = frozenset({b"", b"{}", api.Empty().model_dump_json().encode()})
+"""Argument-less requests as clients send them (anything else goes to the loop's checks)."""
+SNAPSHOT_MAX_AGE = 1.5 / DRONES_HZ
+"""s: ``drones()`` is answered from the drones stream's newest snapshot while it is this fresh."""
 DECISIONS_QUEUED = 8
 """Decisions waiting for or on the worker at most; more are refused with code ``busy``."""
 RELAY_SILENT = 1.0
@@ -131,6 +135,8 @@ class ServiceStats:
     """s each decision's check took on the worker."""
     decisions_busy: int = 0
     """Decisions refused because :data:`DECISIONS_QUEUED` were already waiting."""
+    snapshot_answers: int = 0
+    """``drones()`` calls answered on Zenoh's thread from the newest stream snapshot."""
     clock_ticks: int = 0
     clock_backwards: int = 0
     """Lockstep clock ticks older than the last one (a restarted SITL), ignored."""
@@ -217,6 +223,8 @@ class StationService:
         """Clock time of the relay process's newest health report (``mocap="relay"``)."""
         self._status_dirty = True
         self._queryable = None
+        self._drones_snapshot: tuple[float, bytes] | None = None
+        """(when, the encoded ``drones()`` reply) from the drones stream's last tick."""
         self._mocap_source = None
         self._mocap_thread: Any = None
         self._ids: frozenset[int] = frozenset()
@@ -368,10 +376,24 @@ class StationService:
     # --- API ------------------------------------------------------------------------------------
 
     def _on_query(self, query: Any) -> None:
-        """Zenoh's thread: hand the query to the loop, which answers it and drops it."""
+        """Zenoh's thread: hand the query to the loop, which answers it and drops it; or, for
+        ``drones()``, answer at once with the drones stream's newest snapshot (at most
+        :data:`SNAPSHOT_MAX_AGE` old, its ``t`` says when): 30 drones' statuses and the
+        payload estimate are built at the stream's 10 Hz, not once per caller."""
         key = str(query.key_expr)
         payload = query.payload.to_bytes() if query.payload is not None else b""
         verb = key.rsplit("/", 1)[-1]
+        snap = self._drones_snapshot
+        if verb == api.Verb.DRONES.value and snap is not None and payload in _PLAIN_EMPTY:
+            t0 = time.perf_counter()
+            if 0.0 <= self.clock() - snap[0] <= SNAPSHOT_MAX_AGE:
+                try:
+                    query.reply(key, snap[1])
+                finally:
+                    query.drop()
+                self.stats.snapshot_answers += 1
+                self.stats.api_time.append(time.perf_counter() - t0)
+                return
         try:
             if verb in StationApi.SLOW:
                 asyncio.run_coroutine_threadsafe(self._answer_slow(query, key, payload), self._loop)
@@ -463,7 +485,9 @@ class StationService:
         try:
             verb = key.rsplit("/", 1)[-1]
             query.reply(key, self.api.handle(verb, payload))
-            self._ids = frozenset(self.model.ids)  # a new mission may have other drones
+            ids = frozenset(self.model.ids)  # a new mission may have other drones
+            if ids != self._ids:
+                self._ids, self._drones_snapshot = ids, None
         except Exception:
             log.exception("cannot answer %s", key)
         finally:
@@ -661,7 +685,9 @@ class StationService:
             now = self.clock()
             self._publish_json(api.Stream.POSES, self._pose_frame(now))
             if n % round(POSES_HZ / DRONES_HZ) == 0:
-                self._publish_json(api.Stream.DRONES, self.model.drone_states(now))
+                states = self.model.drone_states(now)
+                self._publish_json(api.Stream.DRONES, states)
+                self._drones_snapshot = (now, api.ok(states).model_dump_json().encode())
             if self._status_dirty or n % round(POSES_HZ / STATUS_HZ) == 0:
                 self._status_dirty = False
                 self._publish_json(api.Stream.STATUS, self.model.status(now))

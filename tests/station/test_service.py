@@ -272,3 +272,44 @@ def test_lockstep_holds_the_clock_while_a_decision_is_checked() -> None:
     assert finished == [pytest.approx(1.04)]
     assert acks() == [1.0, 1.04] and svc._next_tick == pytest.approx(1.06)
     assert svc.stats.setpoint_ticks == 3 and svc.stats.clock_ticks == 3
+
+
+def test_drones_is_answered_from_the_streams_snapshot_and_a_new_mission_replaces_it() -> None:
+    """``drones()`` answered on Zenoh's thread from the 10 Hz snapshot, never older than
+    SNAPSHOT_MAX_AGE; a mission with other drones is seen by the very next call."""
+    from groundstation.station.service import SNAPSHOT_MAX_AGE
+
+    bus_port = free_tcp_port()
+    cfg = ServiceConfig(station=StationConfig(team="snap"), bus=hub_config(bus_port), mocap="none")
+    svc = StationService(cfg, MISSION)
+    two = (  # the same mission flown by drones 1 and 2
+        MISSION.read_text()
+        .replace("drones: [{id: 1}, {id: 2}, {id: 3}]", "drones: [{id: 1}, {id: 2}]")
+        .replace("    3: [1.0, -0.6, 0.0]\n", "")
+        .replace(", 3: [1.65, -0.95, 0.0]}", "}")
+    )
+    assert two.count("3: [") == 0
+
+    async def main():
+        stop = asyncio.Event()
+        task = asyncio.create_task(svc.run(stop))
+        await asyncio.wait_for(svc.ready.wait(), 20)
+        try:
+            async with connect(f"tcp/127.0.0.1:{bus_port}", "snap") as gs:
+                ages = []
+                for _ in range(12):
+                    got = await gs.drones()
+                    ages.append(svc.model.mission_time(svc.clock()) - got.t)
+                    await asyncio.sleep(0.037)
+                before = [d.id for d in (await gs.drones()).drones]
+                await gs.upload_mission(two, "two.yaml")
+                after = [d.id for d in (await gs.drones()).drones]
+            return ages, before, after
+        finally:
+            stop.set()
+            await asyncio.wait_for(task, 10)
+
+    ages, before, after = asyncio.run(asyncio.wait_for(main(), 50))
+    assert svc.stats.snapshot_answers >= 6, svc.stats.snapshot_answers
+    assert max(ages) <= SNAPSHOT_MAX_AGE + 0.05, ages
+    assert before == [1, 2, 3] and after == [1, 2], (before, after)
