@@ -73,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         gs.takeoff()
         st = gs.wait_for_state("PAUSED", timeout=120)
         say(f"{st.state.value}: {st.cause}")
-        time.sleep(2.0)
+        # waits in the station's time, not the wall clock's: a simulation may run slower
+        gs.wait_until(lambda s: s.t >= st.t + 2.0, timeout=60, what="2 s of hover")
         before = payload_position(gs, 1.0)
 
         dec = gs.request_formation(WIDEN, blend=args.blend)
@@ -87,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
             gs.land()
             return 1
         applied = gs.apply_formation(dec)
-        time.sleep(args.blend + 4.0)  # the blend, then the payload settles
+        gs.wait_until(  # the blend, then 4 s for the payload to settle
+            lambda s: s.t >= applied.t_end + 4.0, timeout=120, what="the widening flown"
+        )
         after = payload_position(gs, 1.5)
         out["widen"] = {
             "accepted": dec.accepted,

@@ -63,6 +63,15 @@ def configure(p: argparse.ArgumentParser) -> None:
         "real time, slower when the machine is)",
     )
     p.add_argument("--no-console", action="store_true", help="do not start the browser console")
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument(
+        "--record",
+        metavar="DIR",
+        default="flights",
+        help="the station's flight recordings' folder (one MCAP file per mission flown; "
+        "default ./flights; read them with `groundstation log info`)",
+    )
+    rec.add_argument("--no-record", action="store_true", help="record nothing")
     p.add_argument(
         "--console-port", type=int, default=8080, help="browser console's port on 127.0.0.1"
     )
@@ -102,10 +111,12 @@ def station_argv(
     *,
     bus: Path | str | None = None,
     relay: bool = True,
+    record: Path | str | None = None,
 ) -> list[str]:
     """``groundstation station`` as the simulated stack runs it: the mocap from the relay
     process (``relay``), or NatNet from the SITL received and relayed by the station itself;
-    ``bus``: its Zenoh config file (the secure stack) instead of listening on ``hub``."""
+    ``bus``: its Zenoh config file (the secure stack) instead of listening on ``hub``;
+    ``record``: the recordings' folder (None: none)."""
     return [
         "station",
         str(mission),
@@ -114,6 +125,7 @@ def station_argv(
         *_bus_args("--bus-listen", hub, bus),
         *(["--mocap", "relay"] if relay else _natnet_args(natnet_port)),
         *(["--lockstep"] if lockstep else []),
+        *(["--record", str(record)] if record is not None else ["--no-record"]),
     ]
 
 
@@ -212,7 +224,10 @@ def start_processes(args: argparse.Namespace, ids: list[int], layout=None) -> li
     # the mocap relay apart from the station (its death must not take the drones' navigation);
     # the secure bus has no relay role yet, so there the station relays the mocap itself
     relay = layout is None
-    station = station_argv(m, t, hub, args.natnet_port, ls, bus=bus("station"), relay=relay)
+    record = None if getattr(args, "no_record", True) else getattr(args, "record", None)
+    station = station_argv(
+        m, t, hub, args.natnet_port, ls, bus=bus("station"), relay=relay, record=record
+    )
     procs = [Proc("station", [*exe, *station])]
     time.sleep(0.3)
     if relay:

@@ -63,6 +63,15 @@ def configure(p: argparse.ArgumentParser) -> None:
         help="simulation only: take the clock from the lockstep SITL (groundstation sitl "
         "--lockstep) on gs/<team>/sim/clock and acknowledge every tick",
     )
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument(
+        "--record",
+        metavar="DIR",
+        default=None,
+        help="folder of the flight recordings: one MCAP file per mission flown, read by "
+        "`groundstation log` (default ./flights)",
+    )
+    rec.add_argument("--no-record", action="store_true", help="record nothing")
     p.add_argument("-v", "--verbose", action="store_true", help="log every event")
 
 
@@ -131,6 +140,10 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["preflight"] = {"mocap_required": False}
     if args.lockstep:
         out["lockstep"] = True
+    if args.no_record:
+        out["record"] = None
+    elif args.record is not None:
+        out["record"] = args.record
     return out
 
 

@@ -74,12 +74,13 @@ class ConsoleApp:
         clock: Callable[[], float] = time.monotonic,
         stats_file: Path | None = None,
         preview_interval: float = PREVIEW_INTERVAL,
+        read_only: bool = False,
     ) -> None:
         self.station = station
         self.rate = float(rate)
         self.clock = clock
         self.stats_file = stats_file
-        self.model = ConsoleModel()
+        self.model = ConsoleModel(read_only=read_only)
         self.actions = ConsoleActions(
             station, self.model, mission_file=mission_file, clock=clock,
             preview_interval=preview_interval,

@@ -333,7 +333,9 @@ class PayloadEstimate:
 class ConsoleModel:
     """All the console's state behind one lock (module docstring)."""
 
-    def __init__(self) -> None:
+    def __init__(self, read_only: bool = False) -> None:
+        self.read_only = read_only
+        """A replay: no browser takes control (nothing can be flown)."""
         self.lock = threading.RLock()
         self.revs: dict[str, int] = {
             k: 0
@@ -400,6 +402,17 @@ class ConsoleModel:
             self.changed.set()
 
     # --- station streams -------------------------------------------------------------------
+
+    def rewind(self) -> None:
+        """A replay jumped back: forget the streams' state, the log and the plots (what comes
+        next is older than what was seen)."""
+        with self.lock:
+            self.status = self.drones = self.poses = None
+            self.estimate = None
+            self.log.clear()
+            self._event_seq = -1
+            self.tracking, self.d_hat, self.payload_z = History(), History(), History()
+            self._bump("status", "drones", "poses", "log", "plots", urgent=True)
 
     def on_status(self, st: TeamStatus) -> None:
         with self.lock:
@@ -501,7 +514,7 @@ class ConsoleModel:
         with self.lock:
             if session not in self.sessions:
                 self.sessions.append(session)
-            took = self.controller is None
+            took = self.controller is None and not self.read_only
             if took:
                 self.controller = session
             self._bump("control", urgent=True)
@@ -520,6 +533,9 @@ class ConsoleModel:
     def take_control(self, session: int) -> int | None:
         """``session`` takes control; returns who had it (told by a notice)."""
         with self.lock:
+            if self.read_only:
+                self._notify("Replay", "a recorded flight: nothing to control", "info", session)
+                return None
             prev = self.controller
             if prev == session:
                 return prev

@@ -94,6 +94,7 @@ class PoseRelay:
         lockstep: bool = False,
         clock: Callable[[], float] | None = None,
         stats: RelayStats | None = None,
+        on_relayed: Callable[[int, BodySample, int, int], None] | None = None,
     ) -> None:
         self.team = team
         self.ids = frozenset(ids)
@@ -106,6 +107,8 @@ class PoseRelay:
         """Reads the time after each put, for ``stats.pose_latency`` only (None: ``now``)."""
         self.health: dict[int, BodyHealth] = {}
         self.stats = stats if stats is not None else RelayStats()
+        self.on_relayed = on_relayed
+        """Called with (drone, sample, stamp_ns, seq) after each pose is put (a recorder)."""
         self._ctx: dict[int, tuple[BodyHealth, c.Stamper, Callable[[bytes], None]]] = {}
         self._payload_send: Callable[[bytes], None] | None = None
         self._payload_stamper = c.Stamper(0)
@@ -153,6 +156,8 @@ class PoseRelay:
             if relay and s.valid:
                 stamp = self.stamp(s, now, wall_ns)
                 send(encode_pose(s.pos, s.quat, src=drone, seq=st.seq, stamp_ns=stamp))
+                if self.on_relayed is not None:
+                    self.on_relayed(drone, s, stamp, st.seq)
                 st.seq = (st.seq + 1) & 0xFFFFFFFF
                 stats.poses_relayed += 1
                 stats.pose_latency.append((now if clock is None else clock()) - s.t_rx)

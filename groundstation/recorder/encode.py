@@ -235,6 +235,10 @@ def event(value: tuple, t_ns: int) -> bytes:
         "code": code.name if isinstance(code, enum.Enum) else code,
         "source": _name(getattr(ev, "source", "")),
     }
+    for k in ("seq", "t", "drone"):  # a station event's own (the console's replay reads them)
+        v = getattr(ev, k, None)
+        if v is not None:
+            body[k] = v
     return dumps(body)
 
 

@@ -21,7 +21,18 @@ DRONE_LEAVES = (
     "ack",
     "sim",  # evaluate only: simulated truths (tension, wind, true disturbance)
 )
-STATION_LEAVES = ("api", "decision", "transition", "preflight", "status", "event")
+STATION_LEAVES = (
+    "api",
+    "decision",
+    "transition",
+    "preflight",
+    "status",
+    "event",
+    "drones",
+    "poses",
+)
+"""``drones`` and ``poses``: the station's 10 Hz DroneStates and 30 Hz PoseFrame streams as the
+console received them (what ``console --replay`` plays)."""
 PAYLOAD_POSE = "/payload/pose_in"
 MISSION = "/mission"
 SCENE = "/scene"

@@ -17,7 +17,11 @@ file. Unknown fields are refused with their path (``extra="forbid"``)::
       payload: payload1                          # rigid body of the payload, or null
     handover: 0.5                                # m, flight controllers' own take-off height
     preflight: {start_tolerance: 0.3, battery_min_pct: 30}
-    safety: {member_stale: 1.0, member_response: descend}   # descend | hold | land | none
+    safety:                                      # team triggers: station/safety.py's table
+      member_stale: 1.0                          # s of silence: a member is lost
+      member_response: descend                   # descend | hold | land | none
+      battery_low: {threshold: 30, response: land}  # any trigger: response, threshold, after
+    record: flights                              # flight recordings' folder; null: none
 """
 
 from __future__ import annotations
@@ -91,9 +95,36 @@ class PreflightSpec(_M):
     mocap_required: bool = True
 
 
+Response = Literal["descend", "hold", "land", "none"]
+
+
+class TriggerSpec(_M):
+    """One team trigger's settings over its default (groundstation/station/safety.py's table)."""
+
+    response: Response | None = None
+    threshold: float | None = None
+    after: Annotated[float, Field(ge=0)] | None = None
+
+
 class SafetySpec(_M):
     member_stale: Pos = StationConfig.member_stale
-    member_response: Literal["descend", "hold", "land", "none"] = "descend"
+    member_response: Response = "descend"
+    fc_link_lost: TriggerSpec | None = None
+    fc_failsafe: TriggerSpec | None = None
+    mocap_lost: TriggerSpec | None = None
+    battery_low: TriggerSpec | None = None
+    battery_critical: TriggerSpec | None = None
+    tracking_error: TriggerSpec | None = None
+    cable_pull: TriggerSpec | None = None
+    geofence: TriggerSpec | None = None
+
+    def triggers(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for name in type(self).model_fields:
+            v = getattr(self, name)
+            if isinstance(v, TriggerSpec):
+                out[name] = v.model_dump(exclude_none=True)
+        return out
 
 
 class StationFile(_M):
@@ -105,6 +136,9 @@ class StationFile(_M):
     safety: SafetySpec = Field(default_factory=SafetySpec)
     lockstep: bool = False
     """Simulation only: the clock from the lockstep SITL (``groundstation sitl --lockstep``)."""
+    record: str | None = "flights"
+    """Folder of the flight recordings (MCAP, one file per mission flown; relative to the
+    working directory); null records nothing."""
 
     def service_config(self) -> ServiceConfig:
         b = self.bus
@@ -124,6 +158,7 @@ class StationFile(_M):
                 preflight=PreflightConfig(**pf),
                 member_stale=self.safety.member_stale,
                 member_response=self.safety.member_response,
+                triggers=self.safety.triggers(),
             ),
             bus=BusConfig(listen=listen, connect=b.connect, config_file=b.config_file),
             mocap=m.source,
@@ -135,6 +170,7 @@ class StationFile(_M):
             mocap_rate_hz=m.rate_hz,
             max_speed=m.max_speed,
             lockstep=self.lockstep,
+            record_dir=self.record,
         )
 
 

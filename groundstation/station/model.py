@@ -35,7 +35,9 @@ import numpy as np
 from groundstation.bus import api
 from groundstation.bus import codec as c
 from groundstation.bus.api import ApiError, ErrorInfo, TeamState
+from groundstation.core.frames import GRAVITY
 from groundstation.core.planning.trajectory import min_jerk_duration
+from groundstation.station import safety
 from groundstation.station.commands import Batch, CommandTracker, Outcome, Pending
 from groundstation.station.machine import AIRBORNE, Ev, Machine, Step
 from groundstation.station.preflight import PreflightConfig, PreflightInputs, run_preflight
@@ -58,7 +60,6 @@ this (a starved worker) is refused rather than applied (the team would jump into
 PAYLOAD_ESTIMATE_PERIOD = 0.05
 """s a payload estimate from the observers is reused for (the companions' telemetry period)."""
 
-RESPONSES = ("descend", "hold", "land", "none")
 """Team responses a trigger can be given (:class:`StationConfig`)."""
 
 MISSION_SUFFIXES = (".yaml", ".yml", ".json")
@@ -71,6 +72,9 @@ class Outbox(Protocol):
     def send_command(self, drone: int, seq: int, command: c.Command) -> None: ...
     def emit(self, event: api.StationEvent) -> None: ...
     def decision(self, decision: api.Decision) -> None: ...
+    def transition(self, step: Step, ev: Ev) -> None: ...
+    def mission(self, mission: Mission) -> None: ...
+    def preflight(self, report: api.PreflightReport) -> None: ...
 
 
 @dataclass
@@ -145,20 +149,28 @@ class StationConfig:
     """s without telemetry from one drone in flight before the team responds (trigger
     ``member_lost``)."""
     member_response: str = "descend"
-    """The response to a lost member (:data:`RESPONSES`): ``descend`` (coordinated descent: every
-    other drone lowers the payload together, clears it and lands, each companion's own
-    procedure started by the station's DESCEND), ``hold`` (pause: every drone holds its slot,
-    plan time frozen), ``land`` (LAND to every drone: each autopilot lands where it is), or
-    ``none``."""
+    """The response to a lost member (:data:`~groundstation.station.safety.RESPONSES`):
+    ``descend`` (coordinated descent: every other drone lowers the payload together, clears it
+    and lands, each companion's own procedure started by the station's DESCEND), ``hold``
+    (pause: every drone holds its slot, plan time frozen), ``land`` (LAND to every drone: each
+    autopilot lands where it is), or ``none``."""
+    triggers: Mapping[str, Any] = field(default_factory=dict)
+    """Every other trigger's settings by name, over :data:`~groundstation.station.safety.
+    DEFAULT_TRIGGERS` (``member_lost`` is ``member_stale``/``member_response``)."""
 
     def __post_init__(self) -> None:
-        if self.member_response not in RESPONSES:
+        if self.member_response not in safety.RESPONSES:
             raise ValueError(
-                f"member_response must be one of {', '.join(RESPONSES)}, "
+                f"member_response must be one of {', '.join(safety.RESPONSES)}, "
                 f"got {self.member_response!r}"
             )
         if not self.member_stale > 0:
             raise ValueError(f"member_stale must be > 0 s, got {self.member_stale}")
+        over = dict(self.triggers)
+        over.setdefault(
+            "member_lost", {"threshold": self.member_stale, "response": self.member_response}
+        )
+        self.trigger_specs = safety.triggers(over)
 
 
 @dataclass
@@ -230,6 +242,17 @@ class Prepared:
         return (
             got if got is not None else self._put(self._reports, key, validate_text(text, source))
         )
+
+
+def _planned_tension(m: Mission) -> float:
+    """N: the largest static cable tension of the mission's formations (its validation's
+    summary), else the payload's whole weight (one cable carrying it)."""
+    forms = (m.report.get("summary") or {}).get("formations") or []
+    ts = [float(t) for f in forms for t in (f.get("tensions") or []) if t is not None]
+    ts = [t for t in ts if math.isfinite(t)]
+    if ts:
+        return max(ts)
+    return float(m.model.team_params().payload_mass[0]) * GRAVITY
 
 
 def accept_mission(text: str, source: str) -> Mission:
@@ -355,6 +378,10 @@ class StationModel:
         self._land_sent = False
         self._payload_cache: tuple[float, api.PayloadEstimate | None] | None = None
         self._lost_members: set[int] = set()
+        """Drones left out of the team's response (silent, or landing on their own)."""
+        self._watch = safety.Watch(cfg.trigger_specs)
+        self._response = "none"
+        """The strongest team response applied this flight."""
         """Drones the team's safety has responded to in this flight."""
         self._disarmed_since: float | None = None
         self._land_seen = False
@@ -393,6 +420,7 @@ class StationModel:
     def _fire(self, ev: Ev, now: float, cause: str = "") -> Step:
         step = self.machine.fire(ev, now, cause)
         if step.ok and step.state is not step.previous:
+            self.out.transition(step, ev)
             self.emit(5, "state", f"{step.previous.value} → {step.state.value}: {step.cause}", now)
         return step
 
@@ -416,6 +444,8 @@ class StationModel:
         self._planning = None
         self.planner = None
         self.preflight_report = None
+        self._planned_tension = _planned_tension(m)
+        self.out.mission(m)
         self.emit(
             6,
             "mission",
@@ -673,28 +703,34 @@ class StationModel:
             now,
         )
 
-    def _member_safety(self, now: float) -> None:
-        """Trigger ``member_lost``: a drone's telemetry silent for ``member_stale`` in flight →
-        the configured response for the team (once per drone and flight)."""
+    def _team_safety(self, now: float) -> None:
+        """The team triggers (:mod:`~groundstation.station.safety`) in flight: the strongest
+        response of those that fired, when it outranks the one already applied."""
         state = self.machine.state
         if state not in (TeamState.TAKING_OFF, TeamState.FLYING, TeamState.PAUSED):
             return
         if state is TeamState.TAKING_OFF and self.seq is not None:
             return  # the take-off sequence answers for its own commands (ack deadlines)
-        if self.cfg.member_response == "none":
+        if not any(self.registry.armed(i) for i in self.ids):
+            return  # every flight controller disarmed: the flight is over (aborted below)
+        specs = self.cfg.trigger_specs
+        active = safety.conditions(
+            (self.registry[i] for i in self.ids), now, specs, self._safety_context()
+        )
+        trips = self._watch.update(active, now)
+        if not trips:
             return
-        lost = []
-        for i in self.ids:
-            age = self.registry[i].age(now)
-            if i not in self._lost_members and (age is None or age > self.cfg.member_stale):
-                lost.append(i)
-        if not lost:
+        for t in trips:
+            sev = 4 if t.response == "none" else 2  # "none" only reports: a warning
+            self.emit(sev, "failsafe", f"{t.trigger}: {t.text} → {t.response}", now, drone=t.drone)
+            if t.trigger in safety.LEFT_OUT:
+                self._lost_members.add(t.drone)
+        resp = safety.strongest(trips)
+        if safety.RANK[resp] <= safety.RANK[self._response]:
             return
-        self._lost_members.update(lost)
-        names = ", ".join(map(str, lost))
-        cause = f"member_lost: no telemetry from drone {names} for > {self.cfg.member_stale:g} s"
-        resp = self.cfg.member_response
-        self.emit(2, "failsafe", f"{cause} → {resp}", now)
+        self._response = resp
+        top = next(t for t in trips if t.response == resp)
+        cause = f"{top.trigger}: {top.text}"
         if resp == "hold":
             if state is not TeamState.PAUSED and self.live is not None:
                 self.live.clock.set_rate(self.mission_time(now), 0.0, self.cfg.ramp)
@@ -707,6 +743,20 @@ class StationModel:
             alive = tuple(i for i in self.ids if i not in self._lost_members)
             self._descend_all(now, f"after {cause}", alive)
 
+    def _safety_context(self) -> safety.Context:
+        m = self.mission
+        if m is None:
+            return safety.Context(station_lands=self._land_sent)
+        fence = m.model.safety.geofence
+        team = self._team_params
+        return safety.Context(
+            fence_lo=tuple(fence.lo),
+            fence_hi=tuple(fence.hi),
+            mass={i: float(team.mass[k]) for k, i in enumerate(self.ids)},
+            planned_tension=self._planned_tension,
+            station_lands=self._land_sent,
+        )
+
     def _on_armed(self, then: Callable[[float], None] | None = None) -> Callable[[float], None]:
         def done(now: float) -> None:
             self._fire(Ev.ARMED, now, "every drone armed in GUIDED")
@@ -717,6 +767,8 @@ class StationModel:
 
     def _start_takeoff(self, now: float) -> None:
         self._lost_members.clear()
+        self._watch.reset()
+        self._response = "none"
         self._fire(Ev.TAKEOFF, now, "take-off: flight controllers to the handover height")
         self._run(
             Sequence("takeoff", self._takeoff_steps(), lambda now: None, self._fail("take-off")),
@@ -820,6 +872,7 @@ class StationModel:
             self.cfg.preflight,
         ).model_copy(update={"t": self.mission_time(now)})
         self.preflight_report = rep
+        self.out.preflight(rep)
         return rep
 
     def _api_preflight(self, req: api.Empty, now: float) -> api.PreflightReport:
@@ -1164,6 +1217,9 @@ class StationModel:
         planner.commit(dec)
         self.planner = planner
         self.live.override_gammas(planner.gammas_at)
+        t = np.asarray(dec.tensions, dtype=float)
+        if t.size and np.isfinite(t).any():  # the new formation's tensions join the plan's
+            self._planned_tension = max(self._planned_tension, float(np.nanmax(t)))
 
     def _begin_apply_formation(self, req: api.ApplyFormation, now: float) -> DecisionJob:
         d = self.decisions.get(req.decision)
@@ -1299,7 +1355,7 @@ class StationModel:
             )
             if new == "lost" and self.machine.state is TeamState.READY:
                 self._fire(Ev.NOT_READY, now, f"drone {drone} link lost")
-        self._member_safety(now)
+        self._team_safety(now)
         self._advance(now)
         for at, did in list(self._scheduled):
             if self.mission_time(now) >= at:

@@ -56,7 +56,9 @@ from groundstation.bus.session import AsyncBus, BusConfig, hub_config
 from groundstation.mocap.health import HealthConfig
 from groundstation.mocap.ingest import PAYLOAD_ID_BASE
 from groundstation.mocap.relay import MocapMap, PoseRelay, RelayStats
+from groundstation.recorder import SceneFrame
 from groundstation.station.handler import PendingDecision, StationApi
+from groundstation.station.machine import Ev, Step
 from groundstation.station.model import (
     DecisionJob,
     Mission,
@@ -64,6 +66,7 @@ from groundstation.station.model import (
     StationModel,
     accept_mission,
 )
+from groundstation.station.recording import Recordings
 
 log = logging.getLogger("groundstation.station")
 events_log = logging.getLogger("groundstation.station.events")
@@ -117,6 +120,9 @@ class ServiceConfig:
     """s, Python's GIL switch interval while the service runs (``sys.setswitchinterval``; the
     process's own restored at the end); None leaves it (5 ms by default). The mocap thread
     waits for the GIL at most about this long when the loop is busy in Python."""
+    record_dir: Path | str | None = None
+    """Folder of the flight recordings (one MCAP file per mission flown,
+    :mod:`~groundstation.station.recording`); None records nothing."""
 
 
 @dataclass
@@ -153,16 +159,37 @@ class _BusOutbox:
 
     def send_command(self, drone: int, seq: int, command: c.Command) -> None:
         svc = self.svc
-        data = c.encode(command, src=0, seq=seq, stamp_ns=svc.wall_ns())
+        stamp = svc.wall_ns()
+        data = c.encode(command, src=0, seq=seq, stamp_ns=stamp)
         svc.bus.publish(keys.command_key(svc.team, drone), data, reliable=True)
+        if rec := svc.recordings.rec:
+            rec.command(drone, stamp, seq, command)
 
     def emit(self, event: api.StationEvent) -> None:
         events_log.log(_LEVEL[event.severity], "[%s] %s: %s", event.source, event.code, event.text)
         self.svc._publish_json(api.Stream.EVENTS, event, reliable=True)
+        if rec := self.svc.recordings.rec:
+            rec.station_event(self.svc.wall_ns(), event)
 
     def decision(self, decision: api.Decision) -> None:
         self.svc._publish_json(api.Stream.DECISIONS, decision, reliable=True)
         self.svc._status_dirty = True
+        if rec := self.svc.recordings.rec:
+            rec.decision(self.svc.wall_ns(), decision)
+
+    def transition(self, step: Step, ev: Ev) -> None:
+        if rec := self.svc.recordings.rec:
+            rec.transition(self.svc.wall_ns(), step.previous, step.state, ev, step.cause)
+
+    def mission(self, mission: Mission) -> None:
+        self.svc.recordings.start(mission)
+
+    def preflight(self, report: api.PreflightReport) -> None:
+        svc = self.svc
+        m = svc.model.mission if svc.model is not None else None
+        rec = svc.recordings.preflight(m) if m is not None else svc.recordings.rec
+        if rec:
+            rec.preflight(svc.wall_ns(), report)
 
 
 def _name_os_thread(name: str) -> None:
@@ -207,6 +234,13 @@ class StationService:
         self._next_tick = 0.0
         self._first_clock: asyncio.Event | None = None
         self._ack_stamper = c.Stamper(0, wall_ns)
+        self.recordings = Recordings(
+            cfg.record_dir,
+            self.team,
+            self.wall_ns,
+            lambda why: self._to_loop(self._recorder_failed, why),
+            date_ns=wall_ns,
+        )
         if isinstance(mission, (str, Path)):
             p = Path(mission)
             mission = accept_mission(p.read_text(encoding="utf-8"), str(p))
@@ -281,6 +315,8 @@ class StationService:
                 log.error("setpoint for drone %d not sent: %s", i, e)
                 continue
             self._put_stream(keys.setpoint_key(self.team, i), data)
+            if rec := self.recordings.rec:
+                rec.setpoint(i, self.wall_ns(), sp)
 
     # --- lockstep clock ---------------------------------------------------------------------------
 
@@ -359,19 +395,31 @@ class StationService:
     def _on_telemetry(self, key: str, data: bytes) -> None:
         if got := self._decode(key, data, c.Telemetry):
             self.model.on_telemetry(got[0], got[2], self.clock())
+            if rec := self.recordings.rec:
+                rec.telemetry(got[0], self.wall_ns(), got[2])
 
     def _on_observer(self, key: str, data: bytes) -> None:
         if got := self._decode(key, data, c.Observer):
             self.model.on_observer(got[0], got[2], self.clock())
+            if rec := self.recordings.rec:
+                rec.observer(got[0], self.wall_ns(), got[2])
 
     def _on_event(self, key: str, data: bytes) -> None:
         if got := self._decode(key, data, c.Event):
             self.model.on_event(got[0], got[2], self.clock())
+            if rec := self.recordings.rec:
+                rec.drone_event(got[0], self.wall_ns(), got[2])
 
     def _on_ack(self, key: str, data: bytes) -> None:
         if got := self._decode(key, data, c.Ack):
             self.model.on_ack(got[0], got[2], self.clock())
             self._status_dirty = True
+            if rec := self.recordings.rec:
+                rec.ack(got[0], self.wall_ns(), got[2])
+
+    def _recorder_failed(self, why: str) -> None:
+        """The loop: the recording stopped (a write error); the station flies on."""
+        self.model.emit(3, "recorder", f"flight recording stopped: {why}", self.clock())
 
     # --- API ------------------------------------------------------------------------------------
 
@@ -392,7 +440,10 @@ class StationService:
                 finally:
                     query.drop()
                 self.stats.snapshot_answers += 1
-                self.stats.api_time.append(time.perf_counter() - t0)
+                dt = time.perf_counter() - t0
+                self.stats.api_time.append(dt)
+                if rec := self.recordings.rec:
+                    rec.api(self.wall_ns(), verb, payload, snap[1], dt)
                 return
         try:
             if verb in StationApi.SLOW:
@@ -430,7 +481,7 @@ class StationService:
             query.drop()
             return
         if isinstance(got, bytes):
-            self._reply(query, key, got, t0)
+            self._reply(query, key, got, t0, payload)
             return
         self.stats.api_time.append(time.perf_counter() - t0)
 
@@ -442,7 +493,7 @@ class StationService:
                 log.exception("cannot answer %s", key)
                 query.drop()
                 return
-            self._reply(query, key, data, t1)
+            self._reply(query, key, data, t1, payload)
 
         self._compute(got.job, done)
 
@@ -470,21 +521,26 @@ class StationService:
 
         fut.add_done_callback(finished)
 
-    def _reply(self, query: Any, key: str, data: bytes, t0: float) -> None:
+    def _reply(self, query: Any, key: str, data: bytes, t0: float, request: bytes = b"") -> None:
         try:
             query.reply(key, data)
         except Exception:
             log.exception("cannot answer %s", key)
         finally:
             query.drop()
-        self.stats.api_time.append(time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        self.stats.api_time.append(dt)
         self._status_dirty = True
+        if rec := self.recordings.rec:
+            rec.api(self.wall_ns(), key.rsplit("/", 1)[-1], request, data, dt)
 
     def _answer(self, query: Any, key: str, payload: bytes) -> None:
         t0 = time.perf_counter()
+        verb = key.rsplit("/", 1)[-1]
+        reply = b""
         try:
-            verb = key.rsplit("/", 1)[-1]
-            query.reply(key, self.api.handle(verb, payload))
+            reply = self.api.handle(verb, payload)
+            query.reply(key, reply)
             ids = frozenset(self.model.ids)  # a new mission may have other drones
             if ids != self._ids:
                 self._ids, self._drones_snapshot = ids, None
@@ -492,8 +548,11 @@ class StationService:
             log.exception("cannot answer %s", key)
         finally:
             query.drop()
-        self.stats.api_time.append(time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        self.stats.api_time.append(dt)
         self._status_dirty = True
+        if rec := self.recordings.rec:
+            rec.api(self.wall_ns(), verb, payload, reply, dt)
 
     # --- mocap ----------------------------------------------------------------------------------
 
@@ -545,8 +604,14 @@ class StationService:
                 lockstep=self.cfg.lockstep,
                 clock=self.clock,
                 stats=self.stats.relay,
+                on_relayed=self._record_relayed,
             )
         return self._relay
+
+    def _record_relayed(self, drone: int, s: Any, stamp_ns: int, seq: int) -> None:
+        """The mocap thread: a pose received and put for its companion."""
+        if rec := self.recordings.rec:
+            rec.pose_relayed(drone, self.wall_ns(), s.pos, s.quat, stamp_ns, seq)
 
     def _on_samples(self, samples: list) -> None:
         """The mocap thread: one frame's samples. Each accepted drone pose is relayed at once
@@ -564,6 +629,12 @@ class StationService:
                     book.append((d, s))
         else:
             book, payload = self._pose_relay().process(samples, now, self.wall_ns())
+        if (rec := self.recordings.rec) and (self.cfg.mocap == "relay" or not self._relay.relay):
+            wall = self.wall_ns()  # poses this station did not relay itself: as received
+            for d, s in book:
+                rec.pose_in(d, wall, s.pos, s.quat)
+        if payload is not None and (rec := self.recordings.rec):
+            rec.payload_pose(self.wall_ns(), payload)
         self._to_loop(self._book, book, payload, now)
 
     def _book(self, book: list[tuple[int, Any]], payload: Any, now: float) -> None:
@@ -653,6 +724,10 @@ class StationService:
         self.model.tick(now)
         self._publish_setpoints(now)
         self.stats.setpoint_ticks += 1
+        if self.model.machine.state in (api.TeamState.LANDED, api.TeamState.ABORTED):
+            self.recordings.flight_ended(now)
+        else:
+            self.recordings.flying()
         if self.model.machine.state is not self._last_state:
             self._last_state = self.model.machine.state
             self._status_dirty = True
@@ -683,17 +758,43 @@ class StationService:
         n = 0
         while not stop.is_set():
             now = self.clock()
-            self._publish_json(api.Stream.POSES, self._pose_frame(now))
+            frame = self._pose_frame(now)
+            self._publish_json(api.Stream.POSES, frame)
+            if rec := self.recordings.rec:
+                rec.write("/station/poses", self.wall_ns(), frame)
             if n % round(POSES_HZ / DRONES_HZ) == 0:
                 states = self.model.drone_states(now)
                 self._publish_json(api.Stream.DRONES, states)
                 self._drones_snapshot = (now, api.ok(states).model_dump_json().encode())
+                if rec := self.recordings.rec:
+                    rec.scene(self.wall_ns(), self._scene(states))
+                    rec.write("/station/drones", self.wall_ns(), states)
             if self._status_dirty or n % round(POSES_HZ / STATUS_HZ) == 0:
                 self._status_dirty = False
-                self._publish_json(api.Stream.STATUS, self.model.status(now))
+                status = self.model.status(now)
+                self._publish_json(api.Stream.STATUS, status)
+                if rec := self.recordings.rec:
+                    rec.status(self.wall_ns(), status)
             n += 1
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), period)
+
+    def _scene(self, states: api.DroneStates) -> SceneFrame:
+        """The recording's 3D view: each drone at its mocap pose (else its FC's), the payload
+        as tracked (else the observers' estimate)."""
+        pos, quats = {}, {}
+        for i in self.model.ids:
+            r = self.model.registry[i]
+            if r.mocap_pos is not None:
+                pos[i] = tuple(r.mocap_pos)
+                if r.mocap_quat is not None:
+                    quats[i] = tuple(r.mocap_quat)
+            elif r.telemetry is not None:
+                pos[i] = tuple(r.telemetry.pos)
+        pay = self.model.payload_pos
+        if pay is None and states.payload_estimate is not None:
+            pay = states.payload_estimate.pos
+        return SceneFrame(pos, None if pay is None else tuple(pay), quats)
 
     def _pose_frame(self, now: float) -> api.PoseFrame:
         drones = []
@@ -781,3 +882,4 @@ class StationService:
                 self._decisions.shutdown(wait=False, cancel_futures=True)
             self._stream_pubs.clear()
             self.bus.close()
+            await asyncio.to_thread(self.recordings.close_all)

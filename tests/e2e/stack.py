@@ -51,7 +51,9 @@ def start_stack(
     natnet = free_base_port(1) + 1  # the SITL serves NatNet commands one port below
     hub = ports.hub
     ls = ["--lockstep"] if lockstep else []
-    station = station_argv(mission, team, hub, natnet, lockstep, relay=relay)
+    station = station_argv(
+        mission, team, hub, natnet, lockstep, relay=relay, record=procs.logdir / "flights"
+    )
     sitl = sitl_argv(
         mission, team, hub, ports.mav_base, natnet, 0, "--debug-truth", str(truth_hz),
         *ls, *sitl_extra,

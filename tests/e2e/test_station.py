@@ -106,8 +106,10 @@ def test_exp1_short_in_real_time(procs, ports):
 def test_example_script_widens_then_refuses_a_side_swap(procs, ports, tmp_path):
     """examples/fly_mission.py through the client: upload, preflight, take-off, a widening that
     is accepted and flown (the payload within 5 cm of the prediction), a side swap refused for
-    separation and never flown, land."""
-    stack = start_stack(procs, ports, MISSION, "ex")
+    separation and never flown, land. In lockstep (the script waits in the station's time): in
+    real time, with the station recording beside it, a starved companion once diverged in the
+    widening (loop at 352 Hz, p99 period error 5 ms; the station's recording shows it)."""
+    stack = start_stack(procs, ports, MISSION, "ex", lockstep=True)
     out = tmp_path / "fly.json"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     run = subprocess.run(

@@ -38,6 +38,8 @@ class Outcome:
     final_thrust: dict[int, float]
     duration: float
     """Simulated s from the fault until every drone was down with its motors off."""
+    t_fault: float = 0.0
+    """Simulated s of the fault."""
 
     def summary(self) -> str:
         return (
@@ -88,6 +90,7 @@ def _outcome(rec: Recorder, t_fault: float) -> Outcome:
         final_z={i: round(float(pos[-1, k, 2]), 3) for k, i in enumerate(IDS)},
         final_thrust={i: round(float(thrust[-1, k]), 3) for k, i in enumerate(IDS)},
         duration=float(t[off[0]] - t_fault) if off.size else np.inf,
+        t_fault=float(t_fault),
     )
 
 
@@ -146,7 +149,30 @@ def test_station_killed_mid_flight_the_companions_lower_the_payload_and_land(pro
     its own relay process (``groundstation sim``'s layout): every companion holds, then lowers
     the payload at 0.3 m/s on its own (they lost the station together, so they descend
     together), moves clear of it, and lands."""
-    _check(_kill_mid_flight(procs, ports, "sk", "station"))
+    o = _kill_mid_flight(procs, ports, "sk", "station")
+    _check(o)
+    _check_salvaged_recording(procs.logdir / "flights", o.t_fault)
+
+
+def _check_salvaged_recording(folder, t_fault: float) -> None:
+    """The station's recording, cut short by the SIGKILL, is read back to within a flush period
+    (0.5 s wall, up to ~2 s simulated at this speed) of the kill: the mission, every drone's
+    telemetry, setpoints and poses, and the state transitions."""
+    from collections import Counter
+
+    from groundstation.recorder import ReadReport, read_messages
+
+    files = sorted(folder.glob("*.mcap"))
+    assert len(files) == 1, files
+    rep = ReadReport()
+    msgs = list(read_messages(files[0], rep))
+    assert not rep.complete and rep.messages > 1000, rep  # no footer: it was killed
+    topics = Counter(m.topic for m in msgs)
+    need = ["/mission", "/station/transition", "/station/api", "/station/status"]
+    need += [f"/drone/{i}/{leaf}" for i in IDS for leaf in ("telemetry", "setpoint", "pose_in")]
+    assert all(topics[t] > 0 for t in need), topics
+    newest = max(m.log_time_ns for m in msgs) * 1e-9  # lockstep: simulated time
+    assert newest > t_fault - 3.0, (newest, t_fault)
 
 
 def test_station_killed_while_it_relays_the_mocap_is_a_navigation_loss(procs, ports):

@@ -57,6 +57,8 @@ def test_sim_secure_flies_a_mission_on_the_secure_bus(tmp_path) -> None:
         "--fly",
         "--lockstep",
         "--no-console",
+        "--record",
+        str(tmp_path / "flights"),
         "--bus-port",
         str(free_tcp_port()),
         "--base-port",

@@ -9,6 +9,7 @@ descends and disarms on the floor. Telemetry flows back to the model at every :m
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +36,10 @@ class Drone:
     acted: int = 0
 
 
+HOVER_D_HAT = (0.0, 0.0, -(0.8 * 9.80665 + 1.0))
+"""D̂ = −m g e3 + T q of a hovering 0.8 kg drone whose cable pulls 1 N straight down."""
+
+
 class Recorder:
     """The model's Outbox: every copy of every command, every event and decision."""
 
@@ -42,6 +47,9 @@ class Recorder:
         self.commands: list[tuple[int, int, c.Command]] = []
         self.events: list[api.StationEvent] = []
         self.decisions: list[api.Decision] = []
+        self.transitions: list[tuple[Any, Any, Any]] = []
+        self.missions: list[str] = []
+        self.preflights: list[api.PreflightReport] = []
 
     def send_command(self, drone: int, seq: int, command: c.Command) -> None:
         self.commands.append((drone, seq, command))
@@ -51,6 +59,15 @@ class Recorder:
 
     def decision(self, decision: api.Decision) -> None:
         self.decisions.append(decision)
+
+    def transition(self, step: Any, ev: Any) -> None:
+        self.transitions.append((step.previous, step.state, ev))
+
+    def mission(self, mission: Any) -> None:
+        self.missions.append(mission.sha256)
+
+    def preflight(self, report: api.PreflightReport) -> None:
+        self.preflights.append(report)
 
 
 class FakeTeam:
@@ -73,7 +90,16 @@ class FakeTeam:
         self.stuck: set[int] = set()
         """Drones whose LAND never completes (they stay armed in the air)."""
         self.d_hat: dict[int, tuple[float, float, float]] = {}
-        """Force-observer estimates to report (default (0, 0, 9.4))."""
+        """Force-observer estimates to report (default HOVER_D_HAT: a 0.8 kg drone's weight and
+        a 1 N cable pull straight down)."""
+        self.battery_pct: dict[int, int] = {}
+        """Battery % to report (default 90)."""
+        self.track_offset: dict[int, tuple[float, float, float]] = {}
+        """Added to a drone's position (and its mocap): a tracking error."""
+        self.fc_age: dict[int, float] = {}
+        """s since the companion heard its flight controller (default 0.003)."""
+        self.mocap_state: dict[int, str] = {}
+        """Mocap health state to report (default OK)."""
 
     def _answer(self, d: Drone, seq: int, cmd: c.Command) -> c.Ack | None:
         if seq in d.acks:
@@ -135,26 +161,28 @@ class FakeTeam:
                 | c.TEL_STATE_FRESH
                 | (c.TEL_CONTROLLING if d.controlling else 0)
             )
-            p = tuple(map(float, d.pos))
+            ref = tuple(map(float, d.pos))
+            p = tuple(map(float, d.pos + np.asarray(self.track_offset.get(i, (0.0, 0.0, 0.0)))))
             tel = c.Telemetry(
                 p,
                 (0.0,) * 3,
                 (0.0,) * 3,
-                self.d_hat.get(i, (0.0, 0.0, 9.4)),
-                p,
+                self.d_hat.get(i, HOVER_D_HAT),
+                ref,
                 0.0,
                 0.0,
                 400.0,
                 50.0,
                 12.4,
                 0.01,
-                0.003,
+                self.fc_age.get(i, 0.003),
                 0,
                 d.mode,
                 flags,
                 c.SupervisorState.TRACKING,
-                90,
+                self.battery_pct.get(i, 90),
             )
             model.on_telemetry(i, tel, now)
             model.on_mocap_pose(i, p, (1.0, 0.0, 0.0, 0.0), True, now)
-            model.on_mocap_health(i, api.MocapHealth(state="OK", rate_hz=120.0), now)
+            state = self.mocap_state.get(i, "OK")
+            model.on_mocap_health(i, api.MocapHealth(state=state, rate_hz=120.0), now)

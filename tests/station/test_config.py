@@ -97,3 +97,18 @@ def test_the_team_safety_response_comes_from_the_file_and_a_bad_one_is_named() -
         load_config(None, {"safety": {"member_response": "panic"}})
     with pytest.raises(ConfigError, match=r"safety\.member_stale"):
         load_config(None, {"safety": {"member_stale": -1}})
+
+
+def test_safety_triggers_from_the_file_over_the_defaults(tmp_path) -> None:
+    f = tmp_path / "station.yaml"
+    f.write_text(
+        "safety:\n  battery_low: {threshold: 30, response: land}\n  geofence: {after: 0}\n"
+    )
+    st = load_config(f).service_config().station
+    spec = st.trigger_specs
+    assert spec["battery_low"].threshold == 30 and spec["battery_low"].response == "land"
+    assert spec["battery_low"].after == 2.0  # the default kept
+    assert spec["geofence"].after == 0 and spec["geofence"].response == "descend"
+    f.write_text("safety:\n  battery_low: {treshold: 30}\n")
+    with pytest.raises(ConfigError, match=r"safety\.battery_low\.treshold"):
+        load_config(f)
