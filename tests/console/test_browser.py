@@ -363,12 +363,16 @@ def test_the_leader_is_dragged_and_jogged_with_a_preview_and_flown(s: Session) -
 
 
 def test_emergency_stop_needs_two_actions(s: Session) -> None:
+    from groundstation.console.model import CONFIRM_WINDOW
+
     page = s.page
+    t0 = time.monotonic()
     page.get_by_role("button", name="EMERGENCY STOP…").click()
     _eventually(lambda: page.get_by_role("button", name="MOTORS OFF").is_visible(), 10, "modal")
-    time.sleep(1.0)
+    time.sleep(0.5)
     assert s.state() is TeamState.PAUSED  # the first action sent nothing
-    br.shot(page, "10_emergency_stop_confirm")
+    if time.monotonic() - t0 < CONFIRM_WINDOW / 3:  # a screenshot takes seconds in SwiftShader:
+        br.shot(page, "10_emergency_stop_confirm")  # only while the confirmation window allows
     page.get_by_role("button", name="MOTORS OFF").click()
     s.wait_state(TeamState.ABORTED, timeout=10)
     _eventually(lambda: "ABORTED" in page.inner_text("body"), 10, "ABORTED in the page")
