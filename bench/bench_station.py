@@ -570,6 +570,13 @@ def _fleet_child(mission: str, bus_port: int, tel_hz: float, pos, conn) -> None:
     ref0 = compile_plan(m).sample(0.0)
     ids = list(m.ids)
     row = {i: k for k, i in enumerate(ids)}
+    team = m.team_params()
+    g = 9.80665
+    # D̂ = −m g e3 + T q of a hovering drone whose cable carries its share of the payload
+    d_hat = {
+        i: (0.0, 0.0, -(float(team.mass[k]) * g + float(team.payload_mass[0]) * g / len(ids)))
+        for k, i in enumerate(ids)
+    }
     st = {
         i: {
             "pos": [float(v) for v in ref0.pos[k]],
@@ -685,7 +692,7 @@ def _fleet_child(mission: str, bus_port: int, tel_hz: float, pos, conn) -> None:
                 )
                 pt = (p[0], p[1], p[2])
                 tel = c.Telemetry(
-                    pt, (0.0,) * 3, (0.0,) * 3, (0.0, 0.0, 9.4), pt, 0.0, 0.0, 400.0, 50.0,
+                    pt, (0.0,) * 3, (0.0,) * 3, d_hat[i], pt, 0.0, 0.0, 400.0, 50.0,
                     12.4, 0.01, 0.003, 0, d["mode"], flags, c.SupervisorState.TRACKING, 90,
                 )  # fmt: skip
                 bus.publish(keys.telemetry_key(TEAM, i), stampers[i].encode(tel))
