@@ -49,10 +49,16 @@ class Recordings:
         """Each closed recording's final counters (the newest last)."""
         self._ended_at: float | None = None
         self._closers: list[threading.Thread] = []
+        self._sha = ""
+        self._preflown = False
+        """A preflight has run into the open file (a re-upload then starts a new one)."""
 
     def start(self, mission: Any, now_wall: datetime | None = None) -> Recorder | None:
         """A new file for ``mission`` (a :class:`~groundstation.station.model.Mission`); the
-        open one, if any, is closed first (off the caller's thread)."""
+        open one, if any, is closed first (off the caller's thread); the same mission installed
+        again before anything was flown keeps its file."""
+        if self.rec is not None and mission.sha256 == self._sha and not self._preflown:
+            return self.rec
         self.close_soon()
         if self.folder is None:
             return None
@@ -64,7 +70,7 @@ class Recordings:
             metadata={"team": self.team, "mission": str(name), "sha256": mission.sha256},
         )
         rec.mission(self.wall_ns(), str(name), mission.text)
-        self.rec, self._ended_at = rec, None
+        self.rec, self._ended_at, self._sha, self._preflown = rec, None, mission.sha256, False
         return rec
 
     def flight_ended(self, now: float) -> None:
@@ -84,7 +90,9 @@ class Recordings:
     def preflight(self, mission: Any) -> Recorder | None:
         """The file for a preflight: the open one, unless its flight has ended (then a new one)."""
         if self.rec is None or self._ended_at is not None:
-            return self.start(mission)
+            self.close_soon()
+            self.start(mission)
+        self._preflown = self.rec is not None
         return self.rec
 
     def close_soon(self) -> None:

@@ -140,3 +140,17 @@ def test_rotation_one_file_per_flight(tmp_path: Path) -> None:
     r.close_all()
     assert len(sorted(tmp_path.glob("*.mcap"))) == 2
     assert all(s.closed for s in r.closed)
+
+
+def test_the_same_mission_uploaded_again_before_a_flight_keeps_its_file(tmp_path: Path) -> None:
+    t = [1_800_000_000_000_000_000]
+    r = Recordings(tmp_path, "t", lambda: t[0], lambda why: None)
+    first = r.start(_Mission())
+    t[0] += 5 * 10**9
+    assert r.start(_Mission()) is first  # not flown yet: the same file
+    r.preflight(_Mission())
+    t[0] += 5 * 10**9
+    again = r.start(_Mission())  # after a preflight: a flight began, a new file
+    assert again is not first
+    r.close_all()
+    assert len(sorted(tmp_path.glob("*.mcap"))) == 2
