@@ -95,6 +95,7 @@ from groundstation.bus import codec as c
 from groundstation.bus import keys
 from groundstation.bus.filter import SequenceFilter
 from groundstation.bus.session import AsyncBus, BusConfig, member_config
+from groundstation.bus.udp import roomy_receive_buffer
 from groundstation.companion._mavfast import decode_hot, fields_of, pack_set_attitude_target
 from groundstation.companion.control import (
     TYPE_MASK_IGNORE_RATES,
@@ -108,7 +109,6 @@ from groundstation.companion.supervisor import Limits, SetpointSupervisor
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.frames import GRAVITY, enu_to_ned, euler_enu_to_ned, quat_to_euler
 from groundstation.core.vehicle import DroneParams
-from groundstation.udp import roomy_receive_buffer
 
 log = logging.getLogger("groundstation.companion")
 

@@ -51,8 +51,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, Protocol
 
+from groundstation.bus.udp import roomy_receive_buffer
 from groundstation.mocap import natnet
-from groundstation.udp import roomy_receive_buffer
 
 if TYPE_CHECKING:
     from groundstation.bus.session import AsyncBus, BusConfig

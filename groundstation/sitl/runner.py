@@ -41,11 +41,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from groundstation.bus.udp import roomy_receive_buffer
 from groundstation.sitl.codec import Decoder, Encoder
 from groundstation.sitl.fc import Outgoing
 from groundstation.sitl.lockstep import DEFAULT_TIMEOUT, Barrier
 from groundstation.sitl.sim import SitlSim
-from groundstation.udp import roomy_receive_buffer
 
 if TYPE_CHECKING:
     from groundstation.secure.signing import Verifier
