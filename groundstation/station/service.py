@@ -629,12 +629,13 @@ class StationService:
                     book.append((d, s))
         else:
             book, payload = self._pose_relay().process(samples, now, self.wall_ns())
-        if (rec := self.recordings.rec) and (self.cfg.mocap == "relay" or not self._relay.relay):
-            wall = self.wall_ns()  # poses this station did not relay itself: as received
-            for d, s in book:
-                rec.pose_in(d, wall, s.pos, s.quat)
-        if payload is not None and (rec := self.recordings.rec):
-            rec.payload_pose(self.wall_ns(), payload)
+        if rec := self.recordings.rec:
+            wall = self.wall_ns()
+            if self.cfg.mocap == "relay" or not self._relay.relay:  # not relayed here: as received
+                for d, s in book:
+                    rec.pose_in(d, wall, s.pos, s.quat)
+            if payload is not None:
+                rec.payload_pose(wall, payload)
         self._to_loop(self._book, book, payload, now)
 
     def _book(self, book: list[tuple[int, Any]], payload: Any, now: float) -> None:

@@ -151,13 +151,9 @@ def hanging_equilibrium_many(
     F[:, 2] = -payload_mass * gravity
     if extra_force is not None:
         F = F + np.broadcast_to(np.asarray(extra_force, dtype=float), (B, 3))
-    if _kernel is not None and B > 0:
+    if B > 0:  # the numpy path is the reference (tests) and answers an empty batch
         return _many_kernel(X, L, F)
     return _many_numpy(X, L, F)
-
-
-_kernel = equilibrium_kernel
-"""The solver (compiled by numba; the numpy path is the reference it is tested against)."""
 
 
 def _many_kernel(X: Array, L: Array, F: Array) -> EquilibriumBatch:
@@ -168,7 +164,7 @@ def _many_kernel(X: Array, L: Array, F: Array) -> EquilibriumBatch:
     taut = np.empty((B, n), dtype=bool)
     ok = np.empty(B, dtype=bool)
     cause = np.empty((B, 2), dtype=np.int64)
-    _kernel(  # type: ignore[misc]
+    equilibrium_kernel(
         np.ascontiguousarray(X), np.ascontiguousarray(L), np.ascontiguousarray(F),
         pos, T, slack, taut, ok, cause,
     )  # fmt: skip
