@@ -110,13 +110,27 @@ class Procs:
         return "\n".join(f"--- {p.name} (rc {p.popen.poll()}):\n{p.tail()}" for p in self.procs)
 
 
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    outcome = yield
+    if call.when == "call":
+        item.stash[_CALL_FAILED] = outcome.get_result().failed
+
+
+_CALL_FAILED = pytest.StashKey[bool]()
+
+
 @pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
+def procs(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Procs]:
+    """The test's processes, stopped at its end; when the test failed, each one's closing log
+    lines are printed (shown with the failure as the teardown's output)."""
     ps = Procs(tmp_path)
     try:
         yield ps
     finally:
         ps.stop_all()
+        if request.node.stash.get(_CALL_FAILED, False):
+            print(ps.report())
 
 
 @dataclass

@@ -23,6 +23,33 @@ from tests.sitl.conftest import free_base_port
 IDS = (1, 2, 3)
 
 
+async def explain(gs) -> str:
+    """What each drone is doing and the station's last events: for a wait that timed out."""
+    try:
+        ds = await gs.drones()
+        evs = await gs.events()
+    except Exception as e:  # the station itself may be the one that stopped answering
+        return f"(the station did not explain: {type(e).__name__}: {e})"
+    rows = [
+        f"drone {d.id}: {d.link} age {d.telemetry_age:.1f} s armed {d.armed} mode {d.mode} "
+        f"sup {d.supervisor} pos {tuple(round(x, 2) for x in d.pos)} loop {d.loop_hz:.0f} Hz "
+        f"fc_age {d.fc_age:.2f} retries {d.retries} err {d.last_error!r}"
+        for d in ds.drones
+    ]
+    rows += [f"  [{e.t:8.2f} s] {e.severity} {e.source} {e.code}: {e.text}" for e in evs[-40:]]
+    return "\n".join(rows)
+
+
+async def wait_state(gs, state: str, timeout: float):
+    """``gs.wait_for_state`` that, on a timeout, says what the drones and the station were doing."""
+    from groundstation.client.aio import WaitTimeoutError
+
+    try:
+        return await gs.wait_for_state(state, timeout=timeout)
+    except WaitTimeoutError as e:
+        raise AssertionError(f"{e}\n{await explain(gs)}") from e
+
+
 @dataclass
 class Stack:
     ports: Ports

@@ -17,7 +17,7 @@ import pytest
 
 from groundstation.client import connect
 from tests.e2e.conftest import MISSIONS, ROOT
-from tests.e2e.stack import IDS, Recorder, start_stack
+from tests.e2e.stack import IDS, Recorder, start_stack, wait_state
 
 MISSION = MISSIONS / "exp1_short.yaml"
 TRACK_BAR = 0.10
@@ -56,7 +56,7 @@ def fly_exp1(procs, ports, team: str, lockstep: bool = False, sitl_extra: tuple[
             rep = await _preflight(gs)
             assert rep.ok, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()]
             await gs.start()
-            st = await gs.wait_for_state("LANDED", timeout=150)
+            st = await wait_state(gs, "LANDED", 150)
             await asyncio.sleep(0.5)
             return st, await gs.drones()
 
@@ -222,7 +222,7 @@ def test_no_command_lost_while_every_core_is_busy(procs, ports, cpu_hogs):
                     lambda s: s.phase != "" and s.plan_rate > 0.5, 60, what="force control on"
                 )
                 await gs.land()
-                st = await gs.wait_for_state("LANDED", timeout=90)
+                st = await wait_state(gs, "LANDED", 90)
                 _commands_all_acked(st)
                 await gs.reset()
                 await asyncio.sleep(1.0)
