@@ -96,6 +96,8 @@ class Counters:
     refused: int = 0
     """Out-of-range or non-finite values, unsupported masks and frames."""
     unhandled: int = 0
+    vision_failed: int = 0
+    """External navigation samples dropped by the injected fault SIM_VICON_FAIL."""
     unauthenticated: int = 0
     """Frames refused by MAVLink signing (counted by the runner; by reason in its verifier)."""
     peers_refused: int = 0
@@ -644,6 +646,9 @@ class FlightController:
         measured ``delay`` s ago (default ``VISO_DELAY_MS``)."""
         if self.params["VISO_TYPE"] == 0:
             self.counters.unhandled += 1
+            return
+        if self.params["SIM_VICON_FAIL"] != 0:  # the injected fault: the EKF gets no vision
+            self.counters.vision_failed += 1
             return
         if delay is None:
             delay = max(float(self.params["VISO_DELAY_MS"]), 0.0) * 1e-3

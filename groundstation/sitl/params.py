@@ -83,6 +83,9 @@ DEFINITIONS: list[tuple[str, int, float]] = [
     ("BATT_MONITOR", INT8, 4),
     ("BATT_CAPACITY", INT32, 5000),
     ("BATT_LOW_VOLT", REAL32, 10.5),
+    # fault injection, as ArduPilot's SITL has SIM_* parameters (set them over MAVLink mid-flight)
+    ("SIM_VICON_FAIL", INT8, 0),
+    ("SIM_MOCAP_FAIL", INT8, 0),
     *[
         (f"SR{k}_{g}", INT16, 0)
         for k in (0, 1)

@@ -129,10 +129,15 @@ class SitlSim:
         return self.fcs[i].handle(link, msg, self.t)
 
     def _apply_gains(self) -> None:
-        """Per-vehicle thrust-direction gains from each vehicle's CSP_* parameters."""
+        """Per-vehicle thrust-direction gains from each vehicle's CSP_* parameters, and the
+        injected mocap fault SIM_MOCAP_FAIL (the mocap system loses the vehicle's body: its
+        frames carry it as not tracked) of each vehicle whose parameters changed."""
         versions = [fc.params.version for fc in self.fcs]
         if versions == self._param_versions:
             return
+        for i, (fc, v) in enumerate(zip(self.fcs, self._param_versions, strict=True)):
+            if fc.params.version != v:
+                self.model.mocap_dropout[i] = fc.params["SIM_MOCAP_FAIL"] != 0
         self._param_versions = versions
         gains = [paper_gains(fc.params) for fc in self.fcs]
         self.att.k3 = np.array([g.k3 for g in gains])

@@ -664,14 +664,21 @@ class StationModel:
         """The coordinated descent: stop the setpoints and DESCEND to ``drones`` at once (each
         companion lowers the payload at its descent rate from where it is, feels the cable go
         slack, moves clear of the payload and lands; they start together, so the formation is
-        kept), then wait for each of them to disarm (the others' state is unknown: said so). A
-        DESCEND refused or never acked falls back to LAND for every drone."""
+        kept), then wait for each of them, and for every other drone still heard from (one landing
+        on its own), to disarm; a silent drone's state is unknown: said so. A DESCEND refused or
+        never acked falls back to LAND for every drone."""
         self.streaming = False
         self._land_sent = True
-        silent = [i for i in self.ids if i not in drones]
+        others = [i for i in self.ids if i not in drones]
+        silent: list[int] = []
+
+        def heard(i: int, now: float) -> bool:
+            age = self.registry[i].age(now)
+            return age is not None and age <= self.cfg.trigger_specs["member_lost"].threshold
 
         def landed(now: float) -> bool:
-            return all(not self.registry.armed(i) for i in drones)
+            silent[:] = [i for i in others if not heard(i, now)]
+            return all(not self.registry.armed(i) for i in self.ids if i not in silent)
 
         def done(now: float) -> None:
             if silent:
@@ -740,8 +747,15 @@ class StationModel:
         if resp == "land":
             self._land_all(now, f"after {cause}")
         else:
-            alive = tuple(i for i in self.ids if i not in self._lost_members)
-            self._descend_all(now, f"after {cause}", alive)
+            alive = tuple(
+                i
+                for i in self.ids
+                if i not in self._lost_members and safety.can_follow(self.registry[i].telemetry)
+            )
+            if alive:
+                self._descend_all(now, f"after {cause}", alive)
+            else:  # nobody can fly a descent: each flight controller lands
+                self._land_all(now, f"after {cause}")
 
     def _safety_context(self) -> safety.Context:
         m = self.mission

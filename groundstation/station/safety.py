@@ -29,7 +29,9 @@ trigger                   condition (threshold)                         after   
 ``descend`` is the coordinated descent (every drone still answering lowers the payload with the
 others, clears it and lands: its companion's own procedure); ``land`` sends LAND to every drone;
 ``hold`` pauses the plan with every drone on its slot; ``none`` only reports. A drone landing on
-its own (``fc_failsafe``) or silent is left out of the descent: the others come down with it.
+its own (``fc_failsafe``, or its flight controller out of GUIDED when the descent starts, whatever
+fired) or silent is left out of the descent: the others come down with it. ``cable_pull`` reads a
+drone's D̂ only while its companion controls it (the observer models the companion's own thrust).
 """
 
 from __future__ import annotations
@@ -79,6 +81,12 @@ DEFAULT_TRIGGERS: dict[str, TriggerSpec] = {
 }
 LEFT_OUT = frozenset({"member_lost", "fc_link_lost", "fc_failsafe"})
 """Triggers whose drone is not sent the team's response (it cannot follow, or already lands)."""
+
+
+def can_follow(tel: Any) -> bool:
+    """A drone whose companion can fly the team's descent: armed and in GUIDED (one in LAND or a
+    failsafe is coming down on its own; its companion would refuse the command)."""
+    return tel is not None and bool(tel.flags & c.TEL_ARMED) and tel.custom_mode == GUIDED
 
 
 def triggers(
@@ -157,7 +165,8 @@ def conditions(
         err = math.dist(tel.pos, tel.ref_pos)
         if err > specs["tracking_error"].threshold:
             out.append(Condition("tracking_error", i, err, f"{err:.2f} m off its reference"))
-        if ctx.planned_tension > 0:
+        if ctx.planned_tension > 0 and tel.flags & c.TEL_CONTROLLING:
+            # D̂ means a cable's pull only while the companion's force loop flies the vehicle
             m = ctx.mass.get(i, 0.0)
             d = tel.d_hat
             pull = math.sqrt(d[0] ** 2 + d[1] ** 2 + (d[2] + m * GRAVITY) ** 2)

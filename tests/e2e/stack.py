@@ -23,6 +23,30 @@ from tests.sitl.conftest import free_base_port
 IDS = (1, 2, 3)
 
 
+def set_param(ports: Ports, drone: int, name: str, value: float, timeout: float = 5.0) -> None:
+    """PARAM_SET on drone ``drone``'s GCS port of the SITL, as a ground-control program would
+    (the SITL's ``SIM_*`` fault injection, ``BATT_CAPACITY``), until its PARAM_VALUE echoes it."""
+    import time
+
+    from pymavlink import mavutil
+
+    port = ports.mav_base + 10 * (drone - 1)
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, dialect="common")
+    try:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+            m.mav.param_set_send(drone, 1, name.encode(), float(value), 9)  # REAL32
+            got = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            while got is not None:
+                if got.param_id == name and abs(got.param_value - value) < 1e-6:
+                    return
+                got = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+        raise TimeoutError(f"drone {drone}: PARAM_SET {name}={value} not echoed in {timeout} s")
+    finally:
+        m.close()
+
+
 async def explain(gs) -> str:
     """What each drone is doing and the station's last events: for a wait that timed out."""
     try:

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import asyncio
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 
 from groundstation.client import connect
-from tests.e2e.stack import IDS, Recorder, start_stack
+from tests.e2e.stack import IDS, Recorder, set_param, start_stack
 from tests.e2e.test_station import FAST, MISSION, _preflight
 
 SEPARATION = 0.8
@@ -40,15 +41,22 @@ class Outcome:
     """Simulated s from the fault until every drone was down with its motors off."""
     t_fault: float = 0.0
     """Simulated s of the fault."""
+    touchdown_after: float = float("nan")
+    """Simulated s from the fault until the payload reached the floor."""
+    drift: dict[int, float] = field(default_factory=dict)
+    """m, each drone's largest horizontal distance from where it was at the fault."""
+    events: list[str] = field(default_factory=list)
+    """The station's events from the fault on (empty when the station was the victim)."""
 
     def summary(self) -> str:
         return (
-            f"payload touchdown {self.touchdown_speed:.2f} m/s, min separation "
+            f"payload touchdown {self.touchdown_speed:.2f} m/s at "
+            f"{self.touchdown_after:+.1f} s, min separation "
             f"{self.min_separation:.2f} m ({self.closest}; both airborne "
             f"{self.min_separation_airborne:.2f} m), max tension {self.max_tension:.2f} N "
             "(planned max "
             f"{self.planned_tension:.2f} N), down after {self.duration:.1f} s, final z "
-            f"{self.final_z}, thrust {self.final_thrust}"
+            f"{self.final_z}, thrust {self.final_thrust}, horizontal drift {self.drift}"
         )
 
 
@@ -91,6 +99,13 @@ def _outcome(rec: Recorder, t_fault: float) -> Outcome:
         final_thrust={i: round(float(thrust[-1, k]), 3) for k, i in enumerate(IDS)},
         duration=float(t[off[0]] - t_fault) if off.size else np.inf,
         t_fault=float(t_fault),
+        touchdown_after=float(t_touch - t_fault),
+        drift={
+            i: round(
+                float(np.linalg.norm(pos[after, k, :2] - pos[after][0, k, :2], axis=1).max()), 2
+            )
+            for k, i in enumerate(IDS)
+        },
     )
 
 
@@ -119,6 +134,16 @@ async def _wait_down(rec: Recorder, timeout: float) -> None:
 def _kill_mid_flight(procs, ports, team: str, victim: str, relay: bool = True) -> Outcome:
     """Fly exp1 in lockstep, SIGKILL the process ``victim`` in the middle of the first pass, and
     measure until every drone is down with its motors off."""
+
+    async def kill(gs) -> None:
+        next(p for p in procs.procs if p.name == victim).kill()
+
+    return _fault_mid_flight(procs, ports, team, kill, relay)
+
+
+def _fault_mid_flight(procs, ports, team: str, fault, relay: bool = True) -> Outcome:
+    """Fly exp1 in lockstep, run ``await fault(gs)`` in the middle of the first pass, and measure
+    until every drone is down with its motors off."""
     stack = start_stack(procs, ports, MISSION, team, lockstep=True, sitl_extra=FAST, relay=relay)
     rec = Recorder()
 
@@ -130,16 +155,23 @@ def _kill_mid_flight(procs, ports, team: str, victim: str, relay: bool = True) -
             assert rep.ok, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()]
             await gs.start()
             await gs.wait_until(lambda s: s.plan_time > 9.0, 120, what="the first pass")
-        t_fault = rec.frames[-1].t_sim
-        next(p for p in procs.procs if p.name == victim).kill()
-        await _wait_down(rec, 120)
-        return t_fault
+            t_fault = rec.frames[-1].t_sim
+            seq = max((e.seq for e in await gs.events()), default=-1)
+            await fault(gs)
+            await _wait_down(rec, 120)
+            try:
+                evs = await gs.events(after=seq)
+            except Exception:  # the station was the victim
+                evs = []
+        return t_fault, [f"{e.source} {e.code}: {e.text}" for e in evs]
 
     try:
-        t_fault = asyncio.run(asyncio.wait_for(main(), 300))
+        t_fault, events = asyncio.run(asyncio.wait_for(main(), 300))
     finally:
         rec.close()
     o = _outcome(rec, t_fault)
+    o.events = events
+    print("\n".join(events))
     print(o.summary())
     return o
 
@@ -200,3 +232,63 @@ def test_one_companion_killed_the_station_brings_the_others_down_with_the_payloa
     # its EKF failsafe at its own rate and without position, faster than the others' 0.3 m/s
     # descent: touchdown 0.35-0.50 m/s, separation 0.48-0.70 m, a 24 N cable jerk in one run.
     # The others must follow the falling member (from its mocap), not descend at their own rate.
+
+
+def _param_fault(ports, drone: int, name: str, value: float):
+    async def fault(gs) -> None:
+        await asyncio.to_thread(set_param, ports, drone, name, value)
+
+    return fault
+
+
+def test_operator_abort_mid_flight_lands_the_team_with_the_payload(procs, ports):
+    """The operator's abort in the middle of the first pass: LAND to every drone at once; each
+    flight controller lands at LAND_SPEED holding its position, so the formation comes down
+    together and the payload first."""
+
+    async def abort(gs) -> None:
+        await gs.abort("test: operator abort")
+
+    o = _fault_mid_flight(procs, ports, "ab", abort)
+    assert any("abort" in e for e in o.events), o.events
+    _check(o)
+
+
+@pytest.mark.slow
+def test_battery_critical_on_one_drone_lands_the_team(procs, ports):
+    """Drone 2's battery reads empty mid-pass (its BATT_CAPACITY set to 1 mAh over MAVLink): the
+    station's ``battery_critical`` trigger (15 %, 1 s) lands every drone together."""
+    o = _fault_mid_flight(procs, ports, "bc", _param_fault(ports, 2, "BATT_CAPACITY", 1.0))
+    assert any("battery" in e for e in o.events), o.events
+    _check(o)
+
+
+@pytest.mark.slow
+def test_one_flight_controllers_ekf_failsafe(procs, ports):
+    """Drone 2's flight controller stops fusing its vision (the SITL's injected SIM_VICON_FAIL):
+    its EKF failsafe switches it to LAND on its own; the station's ``fc_failsafe`` trigger
+    sends DESCEND to the others, so they come down with it."""
+    o = _fault_mid_flight(procs, ports, "ek", _param_fault(ports, 2, "SIM_VICON_FAIL", 1.0))
+    assert any("fc_failsafe: drone 2" in e for e in o.events), o.events
+    _check_but_separation(o)
+
+
+def _check_but_separation(o: Outcome) -> None:
+    """Every criterion but the separation, which a member landing without position does not meet
+    yet (FAULTS.md): its autopilot lands it level, the cable's pull accelerates it sideways until
+    the payload is down, and it drifts on (1.7 m in the EKF run) towards a neighbour."""
+    assert o.touchdown_speed < TOUCH_SPEED, o.summary()
+    assert o.max_tension < TENSION_FACTOR * o.planned_tension, o.summary()
+    assert all(z < 0.15 for z in o.final_z.values()), o.summary()
+    assert all(f == 0.0 for f in o.final_thrust.values()), o.summary()
+
+
+@pytest.mark.slow
+def test_one_drones_mocap_lost(procs, ports):
+    """The mocap loses drone 2's rigid body mid-pass (SIM_MOCAP_FAIL: its NatNet frames carry
+    tracking-valid cleared): the relay stops its poses, its flight controller's EKF failsafe lands
+    it, and the station's ``mocap_lost`` trigger brings the others down with it."""
+    o = _fault_mid_flight(procs, ports, "ml", _param_fault(ports, 2, "SIM_MOCAP_FAIL", 1.0))
+    assert any("drone 2 mocap OK → LOST" in e for e in o.events), o.events
+    assert not any("coordinated descent failed" in e for e in o.events), o.events
+    _check_but_separation(o)

@@ -157,3 +157,28 @@ def test_garbage_input_leaves_it_flying_and_is_counted(sitl_factory, client_fact
     assert abs(s.sim.model.pos()[0, 2] - 1.06) < 0.1
     st = c.latest("SYS_STATUS")
     assert st.errors_comm > 0 and st.errors_count1 >= 200
+
+
+def test_injected_faults_sim_vicon_fail_and_sim_mocap_fail(sitl_factory, client_factory) -> None:
+    """The SITL's fault injection over MAVLink, as ArduPilot's SITL has SIM_* parameters:
+    SIM_VICON_FAIL drops the vehicle's external navigation (its EKF failsafe lands it) and
+    SIM_MOCAP_FAIL makes the mocap system lose its body (its frames carry it as not tracked);
+    clearing them restores both."""
+    s = sitl_factory()
+    c = client_factory(s.port())
+    fly_to(c, 1.0)
+    frames = []
+    s.call(lambda: s.sim.mocap_listeners.append(lambda f: frames.append(bool(f.valid[0]))))
+    failed = s.sim.fcs[0].counters.vision_failed
+    _set_param(c, "SIM_VICON_FAIL", 1)
+    txt = c.wait("STATUSTEXT", 3, lambda m: "EKF Failsafe" in m.text)
+    assert "LAND" in txt.text
+    assert s.sim.fcs[0].counters.vision_failed > failed
+    assert frames and frames[-1]  # the mocap still sees it: only its navigation failed
+    _set_param(c, "SIM_VICON_FAIL", 0)
+    _set_param(c, "SIM_MOCAP_FAIL", 1)
+    c.pump(0.3)
+    assert not frames[-1]
+    _set_param(c, "SIM_MOCAP_FAIL", 0)
+    c.pump(0.3)
+    assert frames[-1]

@@ -217,3 +217,34 @@ def test_trigger_settings_are_checked() -> None:
         StationConfig(triggers={"battery_low": {"response": "panic"}})
     with pytest.raises(TypeError):
         StationConfig(triggers={"battery_low": {"treshold": 20}})
+
+
+def test_a_descent_is_not_sent_to_a_drone_already_landing_on_its_own(mission) -> None:
+    """Drone 3's mocap is lost and its flight controller's EKF failsafe lands it; ``mocap_lost``
+    fires first (here fc_failsafe waits 5 s): DESCEND goes to the drones still in GUIDED only
+    (drone 3's companion would refuse it, and a refusal used to turn the descent into LAND for
+    all), and the team is LANDED once drone 3, heard from, has disarmed too."""
+    rig = _flying(mission, triggers={"fc_failsafe": {"after": 5.0}})
+    own = mission.model.ids[-1]
+    d = rig.team.drones[own]
+    rig.team.mocap_state[own] = "LOST"
+    d.mode, d.controlling, d.landing = 9, False, True
+    assert rig.until(lambda: rig.state() is S.LANDING, 3)
+    assert "mocap_lost" in rig.model.machine.cause
+    rig.run(0.2)
+    assert set(_sent(rig, c.CommandCode.DESCEND)) == set(mission.model.ids) - {own}
+    assert not _sent(rig, c.CommandCode.LAND)  # no fallback
+    assert rig.until(lambda: rig.state() is S.LANDED, 60), rig.model.machine.cause
+    assert not any("unknown" in e.text for e in _failsafe_events(rig))  # drone 3 was heard
+
+
+def test_cable_pull_reads_the_observer_only_while_the_companion_controls(mission) -> None:
+    """A drone whose companion is not flying it (its flight controller on its own) reports a D̂
+    that is no cable's pull: it does not trip ``cable_pull``."""
+    rig = _flying(mission)
+    i = mission.model.ids[0]
+    rig.team.drones[i].controlling = False
+    rig.team.d_hat[i] = (0.0, 0.0, -(0.8 * 9.80665 + 5.0 * rig.model._planned_tension))
+    rig.run(2.0)
+    assert rig.state() is S.FLYING
+    assert not _failsafe_events(rig)
