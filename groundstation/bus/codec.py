@@ -140,6 +140,8 @@ TEL_ARMED = 1
 TEL_FC_LINK = 2
 TEL_STATE_FRESH = 4
 TEL_CONTROLLING = 8
+TEL_STARVED = 16
+"""The companion's force loop is starved of CPU (companion.starvation)."""
 """Bits of :attr:`Telemetry.flags`."""
 
 
@@ -206,6 +208,8 @@ class EventCode(IntEnum):
     STARTED = 8
     STOPPED = 9
     NAV_FAILSAFE = 10
+    STARVED = 11
+    """The companion's timing check: starved, or recovered (companion.starvation)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -105,6 +105,7 @@ from groundstation.companion.control import (
     attitude_from_mavlink_f,
 )
 from groundstation.companion.scheduler import Decimator, PeriodStats, RateScheduler
+from groundstation.companion.starvation import StarvationLimits, StarvationWatch
 from groundstation.companion.supervisor import Limits, SetpointSupervisor
 from groundstation.core.control.gains import PaperGains
 from groundstation.core.frames import GRAVITY, enu_to_ned, euler_enu_to_ned, quat_to_euler
@@ -181,6 +182,8 @@ class CompanionConfig:
     """m/s of the payload-lowering descent when the station is lost."""
     signing_key: bytes | None = None
     """The vehicle's 32-byte MAVLink 2 signing key (None: nothing signed or checked)."""
+    starvation: StarvationLimits = field(default_factory=StarvationLimits)
+    """When the force loop counts as starved (not judged in lockstep: time is simulated)."""
 
 
 @dataclass
@@ -254,6 +257,7 @@ class Companion:
         self._land_sent = -1e9
         self.force = ForceLoop(cfg.drone, cfg.gains)
         self.loop_stats = PeriodStats(1.0 / cfg.gains.force_rate_hz)
+        self.starve = StarvationWatch(cfg.gains.force_rate_hz, cfg.starvation)
         self.pose_decimator = Decimator(cfg.pose_rate_hz)
         ns = self.clock_ns
         self.sp_filter = SequenceFilter(max_age=cfg.stale_after, clock_ns=ns)
@@ -840,6 +844,7 @@ class Companion:
             return
         tgt = self.force.step(st, ref.pos, ref.vel, ref.acc, ref.yaw)
         self._last_target = tgt
+        self.starve.step(now, now - st.t_rx)
         d = self.force.D_hat[0]
         with self._lock:  # the cable's pull (eq. 11: D = −m g e3 + tension + drag)
             self.supervisor.cable(t, (float(d[0]), float(d[1]), float(d[2]) + self._mg))
@@ -910,6 +915,7 @@ class Companion:
             | (c.TEL_FC_LINK if self.fc_link_up else 0)
             | (c.TEL_STATE_FRESH if st is not None and now - st.t_rx < 0.1 else 0)
             | (c.TEL_CONTROLLING if self.controlling else 0)
+            | (c.TEL_STARVED if self.starve.starved else 0)
         )
         sched = self.sched
         return c.Telemetry(
@@ -950,6 +956,13 @@ class Companion:
                 self.event(c.EventCode.FC_LINK_LOST, f"no data from flight controller {self.id}", 2)
             self._expire_commands(now)
             self._report_signing(now)
+            said = self.starve.check(now, self.controlling and not self.cfg.lockstep)
+            if said is not None:
+                self.event(
+                    c.EventCode.STARVED,
+                    f"companion {self.id} {said}",
+                    3 if self.starve.starved else 5,
+                )
             if (
                 self.supervisor.state is c.SupervisorState.LAND
                 and self.armed

@@ -117,6 +117,7 @@ class SafetySpec(_M):
     tracking_error: TriggerSpec | None = None
     cable_pull: TriggerSpec | None = None
     geofence: TriggerSpec | None = None
+    companion_starved: TriggerSpec | None = None
 
     def triggers(self) -> dict[str, dict[str, Any]]:
         out = {}

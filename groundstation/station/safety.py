@@ -24,6 +24,9 @@ trigger                   condition (threshold)                         after   
                           (2; formations applied in flight included)
 ``geofence``              the drone ``threshold`` m (0) outside the     0.5 s      descend
                           mission's geofence
+``companion_starved``     the companion reports its force loop starved  0          hold
+                          of CPU for 0.5 s (companion.starvation: its
+                          rate, the state's age at use)
 ========================  ============================================  =========  ========
 
 ``descend`` is the coordinated descent (every drone still answering lowers the payload with the
@@ -78,6 +81,7 @@ DEFAULT_TRIGGERS: dict[str, TriggerSpec] = {
     "tracking_error": TriggerSpec("hold", 0.5, 1.0),
     "cable_pull": TriggerSpec("hold", 2.0, 0.5),
     "geofence": TriggerSpec("descend", 0.0, 0.5),
+    "companion_starved": TriggerSpec("hold", 0.0, 0.0),
 }
 LEFT_OUT = frozenset({"member_lost", "fc_link_lost", "fc_failsafe"})
 """Triggers whose drone is not sent the team's response (it cannot follow, or already lands)."""
@@ -155,6 +159,9 @@ def conditions(
             if not ctx.station_lands and ((armed and tel.custom_mode != GUIDED) or fell):
                 why = "disarmed in the air" if fell else f"in mode {tel.custom_mode}"
                 out.append(Condition("fc_failsafe", i, float(tel.custom_mode), why))
+        if tel.flags & c.TEL_STARVED:
+            what = f"companion starved of CPU (force loop {tel.loop_hz:.0f} Hz)"
+            out.append(Condition("companion_starved", i, tel.loop_hz, what))
         if r.mocap_health.state == "LOST":
             out.append(Condition("mocap_lost", i, 0.0, f"mocap LOST ({r.mocap_health.reason})"))
         pct = tel.battery_pct

@@ -98,6 +98,9 @@ async def _scenario() -> dict:
         fc2 = FakeFC(fc_port, sysid=2).start()
         try:
             assert await _wait(lambda: comp.fc_link_up and comp.state.t_fc < 2.0, 5.0)
+            # the link-up event travels the bus: wait for it rather than read the list at once
+            # (a loaded machine once had it in flight when the list was read)
+            await _wait(lambda: [e.code for e in events].count(c.EventCode.FC_LINK_UP) >= 2, 3.0)
         finally:
             fc2.stop()
         out["events"] = [e.code for e in events]
@@ -146,3 +149,62 @@ def test_companion_tracks_observes_fails_safe_and_reconnects():
     assert np.percentile(out["latency"], 50) < 1.5e-3
     print("latency p50/p99 ms", np.percentile(out["latency"], [50, 99]) * 1e3)
     print("loop p99 period error us", out["loop_p99_us"])
+
+
+async def _starved_scenario() -> tuple[list[c.Telemetry], list[c.Event]]:
+    """Control on, with limits no loop can meet (10x the nominal rate): the companion reports
+    itself starved within ~0.5 s of its window filling, and stops judging once control stops."""
+    from groundstation.companion.starvation import StarvationLimits
+
+    fc_port, bus_port = BASE + 2, BASE + 3
+    fc = FakeFC(fc_port, sysid=3).start()
+    hub = AsyncBus.open(hub_config(bus_port))
+    cfg = CompanionConfig(
+        drone_id=3,
+        fc_port=fc_port,
+        team="t",
+        bus=member_config(bus_port),
+        starvation=StarvationLimits(min_rate_fraction=10.0),
+    )
+    comp = Companion(cfg)
+    stop = asyncio.Event()
+    task = asyncio.create_task(comp.run(stop))
+    tel: list[c.Telemetry] = []
+    events: list[c.Event] = []
+    hub.subscribe_callback(k.telemetry_key("t", 3), lambda _, d: tel.append(c.decode(d)[1]))
+    hub.subscribe_callback(k.event_key("t", 3), lambda _, d: events.append(c.decode(d)[1]))
+    sp_st, cmd_st = c.Stamper(0), c.Stamper(0)
+    try:
+        assert await _wait(lambda: comp.state is not None and len(tel) > 0, 10.0)
+        for i in range(10):
+            hub.publish(k.setpoint_key("t", 3), sp_st.encode(c.Setpoint((0, 0, 1), t=i * 0.02)))
+            await asyncio.sleep(0.02)
+        hub.publish(k.command_key("t", 3), cmd_st.encode(c.Command(c.CommandCode.START_CONTROL)))
+
+        async def stream() -> None:
+            for i in range(10, 10**9):
+                hub.publish(k.setpoint_key("t", 3), sp_st.encode(c.Setpoint((0, 0, 1), t=i * 0.02)))
+                await asyncio.sleep(0.02)
+
+        sp = asyncio.create_task(stream())
+        ok = await _wait(lambda: any(t.flags & c.TEL_STARVED for t in tel), 5.0)
+        sp.cancel()
+        assert ok, [e.text for e in events]
+        hub.publish(k.command_key("t", 3), cmd_st.encode(c.Command(c.CommandCode.STOP_CONTROL)))
+        assert await _wait(lambda: not comp.starve.starved, 3.0)
+        await asyncio.sleep(0.3)
+        return tel, events
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, 5.0)
+        hub.close()
+        fc.stop()
+
+
+def test_companion_reports_itself_starved():
+    tel, events = asyncio.run(asyncio.wait_for(_starved_scenario(), 40.0))
+    said = [e.text for e in events if e.code is c.EventCode.STARVED]
+    assert said[0].startswith("companion 3 starved: force loop"), said
+    assert "< 1000% of 400" in said[0], said
+    assert said[-1] == "companion 3 not controlling: timing no longer judged", said
+    assert not tel[-1].flags & c.TEL_STARVED

@@ -98,6 +98,8 @@ class FakeTeam:
         """Added to a drone's position (and its mocap): a tracking error."""
         self.fc_age: dict[int, float] = {}
         """s since the companion heard its flight controller (default 0.003)."""
+        self.starved: set[int] = set()
+        """Drones whose companion reports itself starved of CPU (TEL_STARVED)."""
         self.mocap_state: dict[int, str] = {}
         """Mocap health state to report (default OK)."""
 
@@ -160,6 +162,7 @@ class FakeTeam:
                 | c.TEL_FC_LINK
                 | c.TEL_STATE_FRESH
                 | (c.TEL_CONTROLLING if d.controlling else 0)
+                | (c.TEL_STARVED if i in self.starved else 0)
             )
             ref = tuple(map(float, d.pos))
             p = tuple(map(float, d.pos + np.asarray(self.track_offset.get(i, (0.0, 0.0, 0.0)))))

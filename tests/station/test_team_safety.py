@@ -248,3 +248,17 @@ def test_cable_pull_reads_the_observer_only_while_the_companion_controls(mission
     rig.run(2.0)
     assert rig.state() is S.FLYING
     assert not _failsafe_events(rig)
+
+
+def test_a_starved_companion_holds_the_team(mission) -> None:
+    """A companion reports its force loop starved of CPU (TEL_STARVED, after its own 0.5 s):
+    TEAM HOLD at once, the plan frozen, every drone on its slot; nothing else fires."""
+    rig = _flying(mission)
+    i = mission.model.ids[1]
+    rig.team.starved.add(i)
+    assert rig.until(lambda: rig.state() is S.PAUSED, 1.0)
+    assert "companion_starved" in rig.model.machine.cause, rig.model.machine.cause
+    ev = _failsafe_events(rig)
+    assert len(ev) == 1 and ev[0].drone == i and ev[0].text.endswith("→ hold"), ev
+    rig.run(2.0)
+    assert rig.state() is S.PAUSED and rig.model.setpoints(rig.now) is not None
