@@ -14,6 +14,7 @@ import shutil
 import tempfile
 import time
 import urllib.request
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -172,5 +173,10 @@ def shot(page: Any, name: str) -> Path:
     )
     OUT.mkdir(parents=True, exist_ok=True)
     path = OUT / f"{name}.png"
-    page.screenshot(path=str(path))
+    try:
+        page.screenshot(path=str(path), timeout=90_000)
+    except Exception as e:  # playwright's TimeoutError: a software-rendered frame under load
+        # The screenshot documents the step; the step's own assertions are the test. CI once
+        # timed out at 30 s on a loaded 2-core host (SwiftShader renders ~1 frame/s there).
+        warnings.warn(f"screenshot {name} not taken: {type(e).__name__}: {e}", stacklevel=2)
     return path

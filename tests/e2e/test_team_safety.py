@@ -7,6 +7,7 @@ its motors off)."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from groundstation.client import connect
-from tests.e2e.stack import IDS, Recorder, set_param, start_stack
+from tests.e2e.stack import IDS, Recorder, set_param, start_stack, wait_state
 from tests.e2e.test_station import FAST, MISSION, _preflight
 
 SEPARATION = 0.8
@@ -292,3 +293,79 @@ def test_one_drones_mocap_lost(procs, ports):
     assert any("drone 2 mocap OK → LOST" in e for e in o.events), o.events
     assert not any("coordinated descent failed" in e for e in o.events), o.events
     _check_but_separation(o)
+
+
+@contextlib.contextmanager
+def _pinned_hogs(pid: int, cpu: int, n: int):
+    """``n`` busy processes pinned to ``cpu`` with every thread of process ``pid``."""
+    import os
+    import subprocess
+    import sys
+
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        os.sched_setaffinity(int(tid), {cpu})
+    hogs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                f"import os; os.sched_setaffinity(0, {{{cpu}}})\nwhile True: pass",
+            ]
+        )
+        for _ in range(n)
+    ]
+    try:
+        yield hogs
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(5)
+
+
+@pytest.mark.slow
+def test_a_starved_companion_holds_the_team_instead_of_flying_on(procs, ports):
+    """Real-time pacing; mid-pass, six busy processes are pinned to one core with every thread of
+    drone 2's companion. Its timing check reports it starved, the station holds the team, and
+    the test lands it: never the 2 m excursion a starved companion once flew (issue 12)."""
+    import os
+
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("needs two cores: one for the starved companion, one for the rest")
+    stack = start_stack(procs, ports, MISSION, "sv")
+    rec = Recorder()
+    comp = next(p for p in procs.procs if p.name == "companion2")
+
+    async def main() -> tuple[float, list[str], object]:
+        rec.open(stack)
+        await rec.ready()
+        async with connect(stack.endpoint, stack.team, timeout=20.0) as gs:
+            rep = await _preflight(gs, 90.0)
+            assert rep.ok, [f"{i.drone} {i.name}: {i.detail}" for i in rep.failures()]
+            await gs.start()
+            await gs.wait_until(lambda s: s.plan_time > 9.0, 120, what="the first pass")
+            t_fault = rec.frames[-1].t_sim
+            seq = max((e.seq for e in await gs.events()), default=-1)
+            with _pinned_hogs(comp.popen.pid, 0, 6):
+                st = await gs.wait_until(
+                    lambda s: s.state.value in ("PAUSED", "LANDING"), 30, what="a hold"
+                )
+                await asyncio.sleep(3.0)  # the team holds while starved
+                drones = await gs.drones()
+                await gs.land("test: land after the hold")
+                await wait_state(gs, "LANDED", 120)
+            evs = await gs.events(after=seq)
+        return t_fault, [f"{e.source} {e.code}: {e.text}" for e in evs], (st, drones)
+
+    try:
+        t_fault, events, (st, drones) = asyncio.run(asyncio.wait_for(main(), 400))
+    finally:
+        rec.close()
+    print("\n".join(events))
+    d2 = next(d for d in drones.drones if d.id == 2)
+    print(f"held: {st.cause}; drone 2 loop {d2.loop_hz:.0f} Hz, p99 {d2.loop_p99_us:.0f} us")
+    assert "companion_starved: drone 2" in st.cause, (st.cause, events)
+    err = rec.tracking()
+    o = _outcome(rec, t_fault)
+    print({i: f"max {100 * e.max():.1f} cm" for i, e in err.items()}, o.summary())
+    assert max(e.max() for e in err.values()) < 0.5, {i: e.max() for i, e in err.items()}
+    _check(o)
