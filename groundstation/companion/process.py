@@ -196,6 +196,8 @@ class Counters:
     fc_restarts: int = 0
     targets_sent: int = 0
     poses_forwarded: int = 0
+    pose_age: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
+    """Real time: each forwarded pose's age (wall clock − its measurement stamp), s."""
     latency: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
     """State arrival (the datagram that opened the input) → SET_ATTITUDE_TARGET sent, s."""
     steps_event: int = 0
@@ -582,6 +584,8 @@ class Companion:
             )
         self._send_mav(msg)
         self.counters.poses_forwarded += 1
+        if not self.cfg.lockstep:
+            self.counters.pose_age.append(time.time_ns() * 1e-9 - h.stamp_ns * 1e-9)
 
     def _on_command(self, key: str, data: bytes) -> None:
         try:
@@ -1000,6 +1004,13 @@ class Companion:
             4,
         )
 
+    def _age_text(self) -> str:
+        ages = sorted(self.counters.pose_age)
+        if not ages:
+            return ""
+        q = [1e3 * ages[min(int(f * len(ages)), len(ages) - 1)] for f in (0.5, 0.99)]
+        return f" (age at forwarding p50 {q[0]:.1f} ms, p99 {q[1]:.1f}, max {1e3 * ages[-1]:.1f})"
+
     def summary(self) -> str:
         """One line of closing figures: what came in, what was refused and why, what went out."""
         k = self.counters
@@ -1011,7 +1022,8 @@ class Companion:
         return (
             f"companion {self.id} stopped: poses {self.pose_filter.stats.accepted} in "
             f"({drops(self.pose_filter)}), {self.pose_decimator.dropped} decimated, "
-            f"{k.poses_forwarded} forwarded; setpoints {self.sp_filter.stats.accepted} in "
+            f"{k.poses_forwarded} forwarded{self._age_text()}; setpoints "
+            f"{self.sp_filter.stats.accepted} in "
             f"({drops(self.sp_filter)}); {k.targets_sent} attitude targets "
             f"({k.steps_fallback} on the deadline); commands: {k.cmd_repeats} repeats, "
             f"{k.cmd_timeouts} never acked by the flight controller"

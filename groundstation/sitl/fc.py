@@ -39,7 +39,12 @@ POSITION_MODES = {GUIDED, LOITER, BRAKE}
 ARMABLE_MODES = {STABILIZE, ALT_HOLD, GUIDED, LOITER, GUIDED_NOGPS}
 
 NAV_TIMEOUT = 0.3
-"""s: external navigation older than this is stale (EKF failsafe)."""
+"""s: external navigation older than this is stale: position untrusted (land detection, arming);
+the estimate runs on the IMU alone."""
+EKF_CHECK_TIME = 1.0
+"""s of stale navigation before the EKF failsafe, as ArduPilot's ekf_check (10 iterations at
+10 Hz of bad variances, EKF_CHECK_ITERATIONS_MAX): a short gap in the vision stream is flown
+through on the IMU, not landed on."""
 MAX_NAV = 1e4
 """m, m/s: the largest external navigation position or velocity taken (as position targets)."""
 MAX_STAMPED_DELAY = 0.3
@@ -1041,7 +1046,7 @@ class FlightController:
 
     def _failsafes(self, now: float) -> list[Outgoing]:
         out: list[Outgoing] = []
-        stale = self.nav_age(now) > NAV_TIMEOUT
+        stale = self.nav_age(now) > NAV_TIMEOUT + EKF_CHECK_TIME
         if stale and not self.failsafe_ekf:
             action = int(self.params["FS_EKF_ACTION"])
             if action and (self.mode in POSITION_MODES or action == 3):

@@ -39,7 +39,7 @@ def missing() -> str | None:
 def launch(pw: Any, nice: int = 15) -> Any:
     """Headless chromium at a low CPU priority. SwiftShader renders on the CPU, and on two cores
     a browser at full priority starves the SITL's real-time loop: its mocap stream stalls, the
-    flight controllers' EKF failsafe (navigation stale 300 ms) lands the team. Chromium raises
+    flight controllers' EKF failsafe (navigation stale 1.3 s) lands the team. Chromium raises
     its GPU process's priority by itself where it may (root), so the wrapper also drops
     CAP_SYS_NICE (``setpriv``) before ``nice -n NICE chromium``, and keeps the browser on one
     core (``taskset``)."""

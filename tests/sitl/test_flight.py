@@ -26,9 +26,9 @@ def test_ekf_failsafe_lands_when_external_navigation_stops(sitl_factory, client_
     fly_to(c, 1.0)
     t0 = time.monotonic()
     s.call(lambda: s.sim.model.mocap_dropout.__setitem__(0, True))
-    txt = c.wait("STATUSTEXT", 3, lambda m: "EKF Failsafe" in m.text)
+    txt = c.wait("STATUSTEXT", 4, lambda m: "EKF Failsafe" in m.text)
     dt = time.monotonic() - t0
-    assert 0.25 <= dt <= 0.9, dt
+    assert 1.25 <= dt <= 1.9, dt  # 0.3 s stale, then ekf_check's 1 s (ArduPilot)
     assert "LAND" in txt.text
     assert c.wait("HEARTBEAT", 2, lambda m: m.custom_mode == LAND).system_status == 5  # CRITICAL
     # it comes down on its IMU alone
