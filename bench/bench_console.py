@@ -262,7 +262,14 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="the console's --preview-hz (default: the console's own, 8 checks a second)",
     )
+    p.add_argument(
+        "--viewport",
+        default=f"{br.VIEWPORT['width']}x{br.VIEWPORT['height']}",
+        help="the observer page's size WxH (software WebGL's frame rate falls with the pixels)",
+    )
     args = p.parse_args(argv)
+    w, h = (int(v) for v in args.viewport.lower().split("x"))
+    observer_view = {"width": w, "height": h}
     if (why := br.missing()) is not None:
         print(f"cannot run: {why}")
         return 1
@@ -305,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         with sync_playwright() as pw:
             b = br.launch(pw)
             p1 = br.open_console(b.new_context(viewport=br.VIEWPORT), proxies[0].url)
-            p2 = br.open_console(b.new_context(viewport=br.VIEWPORT), proxies[1].url)
+            p2 = br.open_console(b.new_context(viewport=observer_view), proxies[1].url)
             t_ready = time.monotonic()
             while br.world_position(p1, "/edit/slot2") is None and time.monotonic() - t_ready < 60:
                 time.sleep(0.5)
@@ -377,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             "page: distinct drone positions /s": f"{pages_rate:.1f}",
             "page: animation frames /s": f"{fps:.1f}",
             "page: WebGL renderer": str(renderer),
+            "page: observer's viewport": args.viewport,
             "load average (1 min)": f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores",
         }
     finally:
