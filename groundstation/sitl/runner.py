@@ -231,10 +231,10 @@ class SitlRunner:
         if barrier is not None:
             for fc in sim.fcs:
                 fc.stamped_nav = True
+            sim.mocap_listeners.append(lambda f: barrier.mocap_frame(f.t, f.valid))
         elif self.speed == 1.0:  # simulated time runs with the senders' wall clock
             for fc in sim.fcs:
                 fc.jitter = JitterCorrection()
-            sim.mocap_listeners.append(lambda f: barrier.mocap_frame(f.t, f.valid))
         if signing_keys:
             self.set_signing(signing_keys)
 
