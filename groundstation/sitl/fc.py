@@ -211,38 +211,6 @@ def _int_field(x: float, bits: int = 32, signed: bool = True) -> int:
     return hi if x >= hi else lo if x <= lo else int(x)
 
 
-class JitterCorrection:
-    """ArduPilot's offboard-timestamp correction (``JitterCorrection``, used for
-    VISION_POSITION_ESTIMATE and friends): the offset local − remote is the smallest seen (a
-    message cannot come from the future), re-anchored to the smallest of every
-    ``convergence`` samples (clock drift), and a sample may be at most ``max_lag`` s old. A
-    sample's corrected time keeps its own transport delay beyond the fastest one, so a late
-    sample is fused where it was measured, not when it arrived."""
-
-    def __init__(self, max_lag: float = 0.5, convergence: int = 100) -> None:
-        self.max_lag = max_lag
-        self.convergence = convergence
-        self.offset: float | None = None
-        self._min = math.inf
-        self._n = 0
-
-    def correct(self, remote: float, local: float) -> float:
-        """The local time (s) of a sample stamped ``remote`` (s, the sender's clock) received at
-        ``local`` (s)."""
-        diff = local - remote
-        if self.offset is None or diff < self.offset:
-            self.offset = diff
-        est = remote + self.offset
-        if est + self.max_lag < local:
-            est = local - self.max_lag
-            self.offset = est - remote
-        self._min = min(self._min, diff)
-        self._n += 1
-        if self._n >= self.convergence:
-            self.offset, self._min, self._n = self._min, math.inf, 0
-        return est
-
-
 class Battery:
     """A 3S LiPo whose current follows thrust (≈ 8 A per hover-thrust of a 0.8 kg quad)."""
 
@@ -310,9 +278,6 @@ class FlightController:
         ArduPilot fuses offboard samples at their (jitter-corrected) timestamps."""
         self.vision_meas = -math.inf
         """Measurement time of the newest vision sample (stamped_nav), s."""
-        self.jitter: JitterCorrection | None = None
-        """Real time at speed 1: each VISION_POSITION_ESTIMATE is fused at its jitter-corrected
-        ``usec`` minus VISO_DELAY_MS, as ArduPilot does (None: at arrival minus VISO_DELAY_MS)."""
         self.vision_rx = -math.inf
         """When the last vision sample was received, s."""
         # guided state
@@ -719,10 +684,6 @@ class FlightController:
                 self.counters.refused += 1
                 return []
             self.vision_meas = max(self.vision_meas, meas)
-        elif self.jitter is not None and msg.usec > 0:
-            seen = self.jitter.correct(msg.usec * 1e-6, now)
-            viso = max(float(self.params["VISO_DELAY_MS"]), 0.0) * 1e-3
-            delay = min(now - seen + viso, MAX_STAMPED_DELAY)
         self.vision_rx = now
         self.external_nav(
             now, np.array([msg.y, msg.x, -msg.z]), _wrap(math.pi / 2 - msg.yaw), delay=delay

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 
 from groundstation.bus.udp import roomy_receive_buffer
 from groundstation.sitl.codec import Decoder, Encoder
-from groundstation.sitl.fc import JitterCorrection, Outgoing
+from groundstation.sitl.fc import Outgoing
 from groundstation.sitl.lockstep import DEFAULT_TIMEOUT, Barrier
 from groundstation.sitl.sim import SitlSim
 
@@ -232,9 +232,6 @@ class SitlRunner:
             for fc in sim.fcs:
                 fc.stamped_nav = True
             sim.mocap_listeners.append(lambda f: barrier.mocap_frame(f.t, f.valid))
-        elif self.speed == 1.0:  # simulated time runs with the senders' wall clock
-            for fc in sim.fcs:
-                fc.jitter = JitterCorrection()
         if signing_keys:
             self.set_signing(signing_keys)
 
