@@ -132,6 +132,8 @@ class Machine:
         to = TABLE.get((prev, ev))
         if to is None:
             hint = _HINTS.get(ev)
+            if ev is Ev.LAND and prev is S.LANDING:
+                hint = "the team is landing already (LAND is retried until every drone disarms)"
             reason = f"cannot {ev.value} while {prev.value}" + (f": {hint}" if hint else "")
             return Step(False, prev, prev, self.cause, reason)
         why = cause or ev.value

@@ -43,6 +43,13 @@ def test_refusals_say_what_to_do() -> None:
     m.state = S.FLYING
     assert "land first" in m.fire(Ev.LOAD, 0.0).reason
     assert "land first" in m.fire(Ev.RESET, 0.0).reason
+    m.state = S.LANDING  # airborne, coming down: not "nothing is airborne"
+    assert m.fire(Ev.LAND, 0.0).reason == (
+        "cannot land while LANDING: the team is landing already (LAND is retried until every "
+        "drone disarms)"
+    )
+    m.state = S.IDLE
+    assert m.fire(Ev.LAND, 0.0).reason == "cannot land while IDLE: nothing is airborne"
 
 
 def test_emergency_stop_is_allowed_everywhere_and_abort_lands_only_airborne() -> None:
