@@ -221,6 +221,10 @@ class Event:
     source: EventSource = EventSource.COMPANION
 
 
+FORCE_DISARM = 21196.0
+"""DISARM's p2 (MAV_CMD_COMPONENT_ARM_DISARM param2) that disarms in flight: motors off at once."""
+
+
 class CommandCode(IntEnum):
     ARM = 1
     DISARM = 2

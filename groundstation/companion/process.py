@@ -85,7 +85,7 @@ import select
 import socket
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -104,6 +104,7 @@ from groundstation.companion.control import (
     acc_from_highres_imu_f,
     attitude_from_mavlink_f,
 )
+from groundstation.companion.guard import refusal
 from groundstation.companion.scheduler import Decimator, PeriodStats, RateScheduler
 from groundstation.companion.starvation import StarvationLimits, StarvationWatch
 from groundstation.companion.supervisor import Limits, SetpointSupervisor
@@ -211,6 +212,8 @@ class Counters:
     cmd_timeouts: int = 0
     """Relayed commands the flight controller never ACKed (answered FAILED)."""
     cmd_conflicts: int = 0
+    cmd_refused: Counter[str] = field(default_factory=Counter)
+    """Commands refused for their parameters, by reason (companion.guard)."""
     """Commands dropped because their (sender, seq) was recorded with another body."""
 
 
@@ -623,6 +626,16 @@ class Companion:
         while len(self._ledger) > CMD_LEDGER:
             self._ledger.popitem(last=False)
         code = cmd.code
+        why = refusal(cmd, self.cfg.limits)
+        if why is not None:  # a command that asks what no station may: never relayed
+            self.counters.cmd_refused[why] += 1
+            self.event(
+                c.EventCode.STATUSTEXT,
+                f"refused {code.name} ({why}: p1={cmd.p1:g}, p2={cmd.p2:g})",
+                3,
+            )
+            self._answer(k, c.Ack(k[1], code, MAV_RESULT_DENIED))
+            return
         relay = {
             c.CommandCode.ARM: (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
             # p2 = 21196 (the station's emergency stop): disarm even in flight, motors off
@@ -1027,6 +1040,11 @@ class Companion:
             f"({drops(self.sp_filter)}); {k.targets_sent} attitude targets "
             f"({k.steps_fallback} on the deadline); commands: {k.cmd_repeats} repeats, "
             f"{k.cmd_timeouts} never acked by the flight controller"
+            + (
+                f", refused {', '.join(f'{n} {r}' for r, n in sorted(k.cmd_refused.items()))}"
+                if k.cmd_refused
+                else ""
+            )
         )
 
     async def run(self, stop: asyncio.Event) -> None:

@@ -45,8 +45,7 @@ from groundstation.station.reference import RAMP_S, LiveReference
 from groundstation.station.registry import Registry
 
 GUIDED = 4
-FORCE_DISARM = 21196.0
-"""MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight (motors off at once)."""
+FORCE_DISARM = c.FORCE_DISARM
 EVENTS_KEPT = 5000
 DECISIONS_KEPT = 200
 DECISION_VERBS = frozenset({api.Verb.REQUEST_FORMATION, api.Verb.APPLY_FORMATION, api.Verb.GOTO})

@@ -208,3 +208,45 @@ def test_companion_reports_itself_starved():
     assert "< 1000% of 400" in said[0], said
     assert said[-1] == "companion 3 not controlling: timing no longer judged", said
     assert not tel[-1].flags & c.TEL_STARVED
+
+
+async def _forged_commands_scenario() -> tuple[list[c.Ack], dict, Companion]:
+    fc_port, bus_port = BASE + 4, BASE + 5
+    fc = FakeFC(fc_port, sysid=3).start()
+    hub = AsyncBus.open(hub_config(bus_port))
+    comp = Companion(
+        CompanionConfig(drone_id=3, fc_port=fc_port, team="t", bus=member_config(bus_port))
+    )
+    stop = asyncio.Event()
+    task = asyncio.create_task(comp.run(stop))
+    acks: list[c.Ack] = []
+    hub.subscribe_callback(k.ack_key("t", 3), lambda _, d: acks.append(c.decode(d)[1]))
+    st = c.Stamper(0)
+    try:
+        assert await _wait(lambda: comp.fc_link_up, 10.0)
+        before = dict(fc.got)
+        for cmd in (
+            c.Command(c.CommandCode.TAKEOFF, 1e30),  # issue 13's attack
+            c.Command(c.CommandCode.SET_MODE, 1.0),  # ACRO
+            c.Command(c.CommandCode.DISARM, 0.0, 7.0),
+        ):
+            hub.publish(k.command_key("t", 3), st.encode(cmd), reliable=True)
+            await asyncio.sleep(0.05)
+        assert await _wait(lambda: len(acks) >= 3, 5.0), acks
+        await asyncio.sleep(0.3)
+        return acks, {m: fc.got.get(m, 0) - before.get(m, 0) for m in fc.got}, comp
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, 5.0)
+        hub.close()
+        fc.stop()
+
+
+def test_companion_refuses_commands_no_station_may_send():
+    """A take-off to 1e30 m, a mode without position hold and a disarm with an unknown
+    parameter are answered DENIED and never reach the flight controller."""
+    acks, got, comp = asyncio.run(asyncio.wait_for(_forged_commands_scenario(), 40.0))
+    assert [a.result for a in acks] == [2, 2, 2], acks
+    assert got.get("COMMAND_LONG", 0) == 0, got
+    assert dict(comp.counters.cmd_refused) == {"takeoff_altitude": 1, "mode": 1, "disarm_param": 1}
+    assert "refused 1 disarm_param, 1 mode, 1 takeoff_altitude" in comp.summary()
