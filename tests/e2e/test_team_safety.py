@@ -231,7 +231,7 @@ def test_one_companion_killed_the_station_brings_the_others_down_with_the_payloa
     # Not met yet (FAULTS.md, two runs): the dead companion was also its drone's vision relay
     # (mocap → companion → VISION_POSITION_ESTIMATE), so drone 3's flight controller goes down on
     # its EKF failsafe at its own rate and without position, faster than the others' 0.3 m/s
-    # descent: touchdown 0.35-0.50 m/s, separation 0.48-0.70 m, a 24 N cable jerk in one run.
+    # descent: touchdown 0.32-0.50 m/s, separation 0.43-0.70 m, 11-24 N cable jerks.
     # The others must follow the falling member (from its mocap), not descend at their own rate.
 
 
@@ -277,7 +277,7 @@ def test_one_flight_controllers_ekf_failsafe(procs, ports):
 def _check_but_separation(o: Outcome) -> None:
     """Every criterion but the separation, which a member landing without position does not meet
     yet (FAULTS.md): its autopilot lands it level, the cable's pull accelerates it sideways until
-    the payload is down, and it drifts on (1.7 m in the EKF run) towards a neighbour."""
+    the payload is down, and it drifts on (0.8-1.8 m) towards a neighbour."""
     assert o.touchdown_speed < TOUCH_SPEED, o.summary()
     assert o.max_tension < TENSION_FACTOR * o.planned_tension, o.summary()
     assert all(z < 0.15 for z in o.final_z.values()), o.summary()
