@@ -55,6 +55,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=5.0,
         help="s after a control start with no setpoint before landing (0: never)",
     )
+    parser.add_argument(
+        "--max-pose-age",
+        type=float,
+        default=0.04,
+        help="s: in real time a mocap pose older than this (wall clock − its measurement stamp) is "
+        "not forwarded to the flight controller, which fuses it as VISO_DELAY_MS old; 0: no "
+        "limit (default 0.04)",
+    )
     parser.add_argument("--ext-nav", choices=("vision", "mocap"), default="vision")
     parser.add_argument("--state-rate", type=float, default=400.0, help="Hz asked of the FC")
     parser.add_argument(
@@ -112,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         descent_rate=args.descent_rate,
         wait_after=args.wait_after or None,
         signing_key=key,
+        max_pose_age=args.max_pose_age or None,
     )
     if args.mission:
         from groundstation.mission import MissionError

@@ -183,6 +183,11 @@ class CompanionConfig:
     """m/s of the payload-lowering descent when the station is lost."""
     signing_key: bytes | None = None
     """The vehicle's 32-byte MAVLink 2 signing key (None: nothing signed or checked)."""
+    max_pose_age: float | None = 0.04
+    """s: in real time a pose older than this at arrival (wall clock − its measurement stamp) is
+    dropped, not forwarded: the flight controller fuses every sample as VISO_DELAY_MS old, so a
+    late one pulls its estimate back (under CPU load a backlog of poses once did, and the force
+    observer read the estimate's lag as load). None: no limit; not applied in lockstep."""
     starvation: StarvationLimits = field(default_factory=StarvationLimits)
     """When the force loop counts as starved (not judged in lockstep: time is simulated)."""
 
@@ -198,6 +203,8 @@ class Counters:
     targets_sent: int = 0
     poses_forwarded: int = 0
     pose_age: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
+    poses_stale: int = 0
+    """Real time: poses dropped as older than ``max_pose_age``."""
     """Real time: each forwarded pose's age (wall clock − its measurement stamp), s."""
     latency: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
     """State arrival (the datagram that opened the input) → SET_ATTITUDE_TARGET sent, s."""
@@ -569,7 +576,15 @@ class Companion:
         h, pose = got
         # lockstep: decimate on the measurement's (simulated) time, so which frames pass does not
         # depend on when they arrive
-        t = h.stamp_ns * 1e-9 if self.cfg.lockstep else time.monotonic()
+        age = 0.0
+        if self.cfg.lockstep:
+            t = h.stamp_ns * 1e-9
+        else:
+            t = time.monotonic()
+            age = time.time_ns() * 1e-9 - h.stamp_ns * 1e-9
+            if self.cfg.max_pose_age is not None and age > self.cfg.max_pose_age:
+                self.counters.poses_stale += 1  # before the decimator: a fresh one may follow
+                return
         if not self.pose_decimator.offer(t):
             return
         assert isinstance(pose, c.Pose)
@@ -588,7 +603,7 @@ class Companion:
         self._send_mav(msg)
         self.counters.poses_forwarded += 1
         if not self.cfg.lockstep:
-            self.counters.pose_age.append(time.time_ns() * 1e-9 - h.stamp_ns * 1e-9)
+            self.counters.pose_age.append(age)
 
     def _on_command(self, key: str, data: bytes) -> None:
         try:
@@ -1034,7 +1049,8 @@ class Companion:
 
         return (
             f"companion {self.id} stopped: poses {self.pose_filter.stats.accepted} in "
-            f"({drops(self.pose_filter)}), {self.pose_decimator.dropped} decimated, "
+            f"({drops(self.pose_filter)}), {k.poses_stale} too old, "
+            f"{self.pose_decimator.dropped} decimated, "
             f"{k.poses_forwarded} forwarded{self._age_text()}; setpoints "
             f"{self.sp_filter.stats.accepted} in "
             f"({drops(self.sp_filter)}); {k.targets_sent} attitude targets "

@@ -16,3 +16,21 @@ def test_summary_names_refused_inputs_by_reason() -> None:
     assert line.startswith("companion 2 stopped: poses 0 in (1 malformed:"), line
     assert "setpoints 0 in (1 stale)" in line, line
     assert "0 attitude targets" in line, line
+
+
+def test_a_pose_older_than_max_pose_age_is_not_forwarded() -> None:
+    """In real time a pose that arrives older than ``max_pose_age`` (wall clock − its stamp) is
+    dropped before the decimator: the flight controller would fuse it as VISO_DELAY_MS old."""
+    import time
+
+    comp = Companion(CompanionConfig(drone_id=2, fc_port=1, team="t", bus=member_config(2)))
+    sent: list = []
+    comp._send_mav = sent.append  # type: ignore[method-assign]
+    q = (1.0, 0.0, 0.0, 0.0)
+    old = c.encode_pose((0.0, 0.0, 1.0), q, src=0, seq=1, stamp_ns=time.time_ns() - 100_000_000)
+    comp._on_pose("gs/t/drone/2/pose", old)
+    assert comp.counters.poses_stale == 1 and not sent
+    fresh = c.encode_pose((0.0, 0.0, 1.0), q, src=0, seq=2, stamp_ns=time.time_ns())
+    comp._on_pose("gs/t/drone/2/pose", fresh)
+    assert comp.counters.poses_stale == 1 and len(sent) == 1
+    assert "1 too old" in comp.summary()
