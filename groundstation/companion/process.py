@@ -203,9 +203,9 @@ class Counters:
     targets_sent: int = 0
     poses_forwarded: int = 0
     pose_age: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
+    """Real time: each forwarded pose's age (wall clock − its measurement stamp), s."""
     poses_stale: int = 0
     """Real time: poses dropped as older than ``max_pose_age``."""
-    """Real time: each forwarded pose's age (wall clock − its measurement stamp), s."""
     latency: deque[float] = field(default_factory=lambda: deque(maxlen=4000))
     """State arrival (the datagram that opened the input) → SET_ATTITUDE_TARGET sent, s."""
     steps_event: int = 0

@@ -45,7 +45,6 @@ from groundstation.station.reference import RAMP_S, LiveReference
 from groundstation.station.registry import Registry
 
 GUIDED = 4
-FORCE_DISARM = c.FORCE_DISARM
 EVENTS_KEPT = 5000
 DECISIONS_KEPT = 200
 DECISION_VERBS = frozenset({api.Verb.REQUEST_FORMATION, api.Verb.APPLY_FORMATION, api.Verb.GOTO})
@@ -1007,7 +1006,7 @@ class StationModel:
         self._run(
             Sequence(
                 "estop",
-                [CmdStep(c.CommandCode.DISARM, 0.0, FORCE_DISARM, 30.0)],
+                [CmdStep(c.CommandCode.DISARM, 0.0, c.FORCE_DISARM, 30.0)],
                 lambda now: None,
                 lambda r, now: self.emit(0, "emergency_stop", r, now),
             ),

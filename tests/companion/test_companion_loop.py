@@ -1,7 +1,10 @@
 """The companion process against a fake flight controller, over real UDP and Zenoh (loopback)."""
 
 import asyncio
+import contextlib
 import os
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -151,30 +154,50 @@ def test_companion_tracks_observes_fails_safe_and_reconnects():
     print("loop p99 period error us", out["loop_p99_us"])
 
 
+@dataclass
+class _Running:
+    """Drone 3's companion running against a fake flight controller, with what it publishes."""
+
+    fc: FakeFC
+    hub: AsyncBus
+    comp: Companion
+    tel: list[c.Telemetry] = field(default_factory=list)
+    events: list[c.Event] = field(default_factory=list)
+    acks: list[c.Ack] = field(default_factory=list)
+
+
+@contextlib.asynccontextmanager
+async def _running(offset: int, **cfg) -> AsyncIterator[_Running]:
+    """Drone 3's companion on ports ``BASE + offset`` (flight controller) and the next (bus)."""
+    fc_port, bus_port = BASE + offset, BASE + offset + 1
+    fc = FakeFC(fc_port, sysid=3).start()
+    hub = AsyncBus.open(hub_config(bus_port))
+    comp = Companion(
+        CompanionConfig(drone_id=3, fc_port=fc_port, team="t", bus=member_config(bus_port), **cfg)
+    )
+    stop = asyncio.Event()
+    task = asyncio.create_task(comp.run(stop))
+    r = _Running(fc, hub, comp)
+    hub.subscribe_callback(k.telemetry_key("t", 3), lambda _, d: r.tel.append(c.decode(d)[1]))
+    hub.subscribe_callback(k.event_key("t", 3), lambda _, d: r.events.append(c.decode(d)[1]))
+    hub.subscribe_callback(k.ack_key("t", 3), lambda _, d: r.acks.append(c.decode(d)[1]))
+    try:
+        yield r
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, 5.0)
+        hub.close()
+        fc.stop()
+
+
 async def _starved_scenario() -> tuple[list[c.Telemetry], list[c.Event]]:
     """Control on, with limits no loop can meet (10x the nominal rate): the companion reports
     itself starved within ~0.5 s of its window filling, and stops judging once control stops."""
     from groundstation.companion.starvation import StarvationLimits
 
-    fc_port, bus_port = BASE + 2, BASE + 3
-    fc = FakeFC(fc_port, sysid=3).start()
-    hub = AsyncBus.open(hub_config(bus_port))
-    cfg = CompanionConfig(
-        drone_id=3,
-        fc_port=fc_port,
-        team="t",
-        bus=member_config(bus_port),
-        starvation=StarvationLimits(min_rate_fraction=10.0),
-    )
-    comp = Companion(cfg)
-    stop = asyncio.Event()
-    task = asyncio.create_task(comp.run(stop))
-    tel: list[c.Telemetry] = []
-    events: list[c.Event] = []
-    hub.subscribe_callback(k.telemetry_key("t", 3), lambda _, d: tel.append(c.decode(d)[1]))
-    hub.subscribe_callback(k.event_key("t", 3), lambda _, d: events.append(c.decode(d)[1]))
-    sp_st, cmd_st = c.Stamper(0), c.Stamper(0)
-    try:
+    async with _running(2, starvation=StarvationLimits(min_rate_fraction=10.0)) as r:
+        hub, comp, tel = r.hub, r.comp, r.tel
+        sp_st, cmd_st = c.Stamper(0), c.Stamper(0)
         assert await _wait(lambda: comp.state is not None and len(tel) > 0, 10.0)
         for i in range(10):
             hub.publish(k.setpoint_key("t", 3), sp_st.encode(c.Setpoint((0, 0, 1), t=i * 0.02)))
@@ -189,16 +212,11 @@ async def _starved_scenario() -> tuple[list[c.Telemetry], list[c.Event]]:
         sp = asyncio.create_task(stream())
         ok = await _wait(lambda: any(t.flags & c.TEL_STARVED for t in tel), 5.0)
         sp.cancel()
-        assert ok, [e.text for e in events]
+        assert ok, [e.text for e in r.events]
         hub.publish(k.command_key("t", 3), cmd_st.encode(c.Command(c.CommandCode.STOP_CONTROL)))
         assert await _wait(lambda: not comp.starve.starved, 3.0)
         await asyncio.sleep(0.3)
-        return tel, events
-    finally:
-        stop.set()
-        await asyncio.wait_for(task, 5.0)
-        hub.close()
-        fc.stop()
+        return tel, r.events
 
 
 def test_companion_reports_itself_starved():
@@ -211,35 +229,20 @@ def test_companion_reports_itself_starved():
 
 
 async def _forged_commands_scenario() -> tuple[list[c.Ack], dict, Companion]:
-    fc_port, bus_port = BASE + 4, BASE + 5
-    fc = FakeFC(fc_port, sysid=3).start()
-    hub = AsyncBus.open(hub_config(bus_port))
-    comp = Companion(
-        CompanionConfig(drone_id=3, fc_port=fc_port, team="t", bus=member_config(bus_port))
-    )
-    stop = asyncio.Event()
-    task = asyncio.create_task(comp.run(stop))
-    acks: list[c.Ack] = []
-    hub.subscribe_callback(k.ack_key("t", 3), lambda _, d: acks.append(c.decode(d)[1]))
-    st = c.Stamper(0)
-    try:
-        assert await _wait(lambda: comp.fc_link_up, 10.0)
-        before = dict(fc.got)
+    async with _running(4) as r:
+        st = c.Stamper(0)
+        assert await _wait(lambda: r.comp.fc_link_up, 10.0)
+        before = dict(r.fc.got)
         for cmd in (
             c.Command(c.CommandCode.TAKEOFF, 1e30),  # issue 13's attack
             c.Command(c.CommandCode.SET_MODE, 1.0),  # ACRO
             c.Command(c.CommandCode.DISARM, 0.0, 7.0),
         ):
-            hub.publish(k.command_key("t", 3), st.encode(cmd), reliable=True)
+            r.hub.publish(k.command_key("t", 3), st.encode(cmd), reliable=True)
             await asyncio.sleep(0.05)
-        assert await _wait(lambda: len(acks) >= 3, 5.0), acks
+        assert await _wait(lambda: len(r.acks) >= 3, 5.0), r.acks
         await asyncio.sleep(0.3)
-        return acks, {m: fc.got.get(m, 0) - before.get(m, 0) for m in fc.got}, comp
-    finally:
-        stop.set()
-        await asyncio.wait_for(task, 5.0)
-        hub.close()
-        fc.stop()
+        return r.acks, {m: r.fc.got.get(m, 0) - before.get(m, 0) for m in r.fc.got}, r.comp
 
 
 def test_companion_refuses_commands_no_station_may_send():
